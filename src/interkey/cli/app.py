@@ -1,0 +1,57 @@
+"""The typer application object and the helpers every command module shares."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from .. import config as cfgmod
+from ..config import Config
+from ..progress import ProgressFn
+
+app = typer.Typer(
+    name="interkey",
+    help="Global localization on OpenStreetMap by cross-modal intersection keypoints (InterKey).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+console = Console()
+err_console = Console(stderr=True)
+
+ConfigOption = typer.Option(
+    None, "--config", help="YAML file overriding any subset of the defaults (see `interkey config dump`)."
+)
+
+
+def load_config(path: Path | None) -> Config:
+    """The defaults, overridden by ``path`` when given (errors name the key)."""
+    return cfgmod.load(path)
+
+
+@contextmanager
+def progress_bar(description: str, *, enabled: bool = True) -> Iterator[ProgressFn]:
+    """A rich progress bar on stderr, handed to the library as a ``progress(done, total)``."""
+    if not enabled:
+        yield lambda done, total: None
+        return
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task(description, total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update

@@ -1,0 +1,305 @@
+"""Typed configuration: one frozen dataclass per stage, the paper's Table II values as defaults.
+
+A YAML file may override any subset (``--config FILE``); unknown keys, wrong types and values out
+of range are rejected with a :class:`~interkey.errors.ConfigError` naming the key. Angles are in
+degrees here, at the user interface, and converted to radians by the properties that stages use.
+
+Each field's ``metadata`` holds its documentation (``help``) and bounds (``min``, ``max``,
+``choices``); :func:`validate` enforces them, so a stage may rely on them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+
+
+def _f(default: Any, help: str, **bounds: Any) -> Any:
+    """A dataclass field with documentation and bounds in its metadata."""
+    if isinstance(default, (list, tuple)):
+        value = tuple(default)
+        return field(default_factory=lambda: value, metadata={"help": help, **bounds})
+    return field(default=default, metadata={"help": help, **bounds})
+
+
+@dataclass(frozen=True)
+class ImageConfig:
+    """Top-view imprints (Table II, preprocessing)."""
+
+    size_m: float = _f(120.0, "S: side of every imprint, metres", min=10.0, max=1000.0)
+    resolution: float = _f(0.16, "r: imprint resolution, metres per pixel", min=0.01, max=5.0)
+
+    @property
+    def pixels(self) -> int:
+        """M = round(S / r)."""
+        return int(round(self.size_m / self.resolution))
+
+
+ROAD_PRESETS = ("paper", "drive", "custom")
+
+
+@dataclass(frozen=True)
+class RoadsConfig:
+    """Which OSM highways make the localizer's road graph (Sec. IV-A, DESIGN.md)."""
+
+    preset: str = _f(
+        "paper",
+        "paper: residential/service/tertiary with a name; drive: every road a car may use; "
+        "custom: the highway list below",
+        choices=ROAD_PRESETS,
+    )
+    highways: tuple[str, ...] = _f(
+        ("residential", "service", "tertiary"), "highway values kept by the custom preset"
+    )
+    require_name: bool = _f(True, "custom preset: keep only ways with a non-empty name")
+
+
+@dataclass(frozen=True)
+class KeyframeConfig:
+    """Keyframe selection and accumulation (Table II, preprocessing)."""
+
+    window: int = _f(21, "K: keyframes accumulated per query window (odd)", min=1, max=501)
+    distance_m: float = _f(5.0, "D^p: new keyframe after this much travel, metres", min=0.0, max=1000.0)
+    heading_deg: float = _f(10.0, "D^h: new keyframe after this much turning, degrees", min=0.0, max=360.0)
+    stride: int = _f(1, "query every stride-th keyframe window", min=1, max=1000)
+
+    @property
+    def heading_rad(self) -> float:
+        return math.radians(self.heading_deg)
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """Semantic masks and the point-cloud side of Sec. III-B."""
+
+    road_labels: tuple[int, ...] = _f((40, 44), "SemanticKITTI raw label ids that count as road")
+    building_labels: tuple[int, ...] = _f((50,), "SemanticKITTI raw label ids that count as building")
+    max_range_m: float = _f(60.0, "points farther than this from their scan's sensor are dropped", min=1.0, max=300.0)
+    closing_radius_m: float = _f(1.0, "radius of the disk closing the road surface, metres", min=0.0, max=20.0)
+    opening_radius_m: float = _f(1.0, "radius of the disk opening the road surface, metres", min=0.0, max=20.0)
+    harris_k: float = _f(0.05, "Harris detector free parameter k", min=0.0, max=0.25)
+    harris_block_m: float = _f(4.0, "Harris neighbourhood size, metres", min=0.1, max=50.0)
+    harris_threshold: float = _f(0.05, "corner response kept, relative to the image maximum", min=0.0, max=1.0)
+
+
+@dataclass(frozen=True)
+class DescribeConfig:
+    """Cross-modal intersection description (Table II, description)."""
+
+    outer_radius_m: float = _f(40.0, "R^o: descriptor outer radius, metres", min=1.0, max=500.0)
+    inner_radius_m: float = _f(10.0, "R^i: discrepant region radius, metres", min=0.5, max=500.0)
+    symmetry_threshold: float = _f(0.1, "tau^s: |summary vector| at or below which a site is symmetric", min=0.0, max=10.0)
+    rings: int = _f(8, "N^r: pattern rings", min=1, max=64)
+    base_cells: int = _f(8, "N^b: cells of the innermost ring", min=1, max=64)
+
+
+@dataclass(frozen=True)
+class BaselinesConfig:
+    """The two descriptor baselines of Sec. IV-B."""
+
+    scan_context_radius_m: float = _f(40.0, "Scan Context range, metres", min=1.0, max=500.0)
+    scan_context_rings: int = _f(8, "Scan Context rings", min=1, max=64)
+    scan_context_sectors: int = _f(60, "Scan Context sectors", min=1, max=720)
+    brisk_radius_m: float = _f(40.0, "BRISK pattern radius, metres", min=1.0, max=500.0)
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    """Retrieval and the decision of Sec. III-D."""
+
+    threshold: int = _f(50, "tau^h: best match accepted at or below this Hamming distance", min=0, max=100000)
+    top_n: int = _f(10, "candidates returned per query", min=1, max=1000)
+    prior_radius_m: float | None = _f(
+        None, "only map keypoints within this distance of a rough prior position (null: all)", min=0.0
+    )
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The LiDAR simulator (see interkey.sim)."""
+
+    seed: int = _f(0, "seed of everything random in the simulated world, sensor and odometry", min=0)
+    azimuth_resolution_deg: float = _f(0.2, "horizontal angular step of the spinning LiDAR, degrees", min=0.01, max=10.0)
+    max_range_m: float = _f(120.0, "LiDAR range, metres", min=1.0, max=500.0)
+    range_noise_m: float = _f(0.02, "standard deviation of range noise, metres", min=0.0, max=1.0)
+    offset_sigma_m: float = _f(1.5, "standard deviation of the smooth world-vs-map offset, metres", min=0.0, max=50.0)
+    offset_correlation_m: float = _f(300.0, "correlation length of that offset field, metres", min=1.0, max=100000.0)
+    building_jitter_m: float = _f(0.5, "extra jitter of building outlines, metres", min=0.0, max=10.0)
+    missing_building_share: float = _f(0.05, "share of OSM buildings absent from the world", min=0.0, max=1.0)
+    extra_building_share: float = _f(0.05, "world buildings absent from OSM, as a share of OSM's", min=0.0, max=1.0)
+    tree_spacing_m: float = _f(12.0, "mean spacing of street trees, metres (0: none)", min=0.0, max=1000.0)
+    parked_car_share: float = _f(0.3, "share of kerb length occupied by parked cars", min=0.0, max=1.0)
+    label_error_rate: float = _f(0.03, "share of points whose label the segmentation model corrupts", min=0.0, max=1.0)
+    odometry_drift: float = _f(0.01, "odometry translation drift, fraction of distance travelled", min=0.0, max=1.0)
+    odometry_heading_walk_deg: float = _f(0.05, "heading random walk, degrees per sqrt(metre)", min=0.0, max=10.0)
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """How results are judged (Sec. IV-B, IV-C)."""
+
+    true_match_m: float = _f(5.0, "a match is true within this distance, metres", min=0.0)
+    recall_radii_m: tuple[float, ...] = _f((2.0, 5.0, 10.0), "K of Recall@K m")
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration; ``interkey config dump`` prints it as YAML."""
+
+    image: ImageConfig = field(default_factory=ImageConfig)
+    roads: RoadsConfig = field(default_factory=RoadsConfig)
+    keyframes: KeyframeConfig = field(default_factory=KeyframeConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    describe: DescribeConfig = field(default_factory=DescribeConfig)
+    baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
+    match: MatchConfig = field(default_factory=MatchConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+
+    def replace(self, **sections: Any) -> Config:
+        """A copy with whole sections replaced, e.g. ``cfg.replace(match=MatchConfig(...))``."""
+        return dataclasses.replace(self, **sections)
+
+
+# ---------------------------------------------------------------------------------------------
+# Conversion and validation
+# ---------------------------------------------------------------------------------------------
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A plain nested dict (tuples as lists) of a config dataclass, ready for YAML or JSON."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v):
+            out[f.name] = to_dict(v)
+        elif isinstance(v, tuple):
+            out[f.name] = list(v)
+        else:
+            out[f.name] = v
+    return out
+
+
+def dump_yaml(cfg: Config) -> str:
+    """The configuration as YAML, one commented section per stage."""
+    parts = []
+    for f in dataclasses.fields(cfg):
+        section = getattr(cfg, f.name)
+        doc = (type(section).__doc__ or "").strip().splitlines()[0]
+        parts.append(f"# {doc}\n" + yaml.safe_dump({f.name: to_dict(section)}, sort_keys=False))
+    return "\n".join(parts)
+
+
+def from_dict(data: Any, *, source: str = "config") -> Config:
+    """Build a :class:`Config` from a (partial) nested dict, defaults filling the rest."""
+    if data is None:
+        data = {}
+    cfg = _build(Config, data, prefix="", source=source)
+    _cross_check(cfg, source=source)
+    return cfg
+
+
+def load(path: str | Path | None) -> Config:
+    """Read a YAML override file; ``None`` gives the defaults."""
+    if path is None:
+        return Config()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config file ({exc.strerror or exc})") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML ({exc})") from exc
+    return from_dict(data, source=str(p))
+
+
+def _build(cls: type, data: Any, *, prefix: str, source: str) -> Any:
+    if not isinstance(data, dict):
+        where = prefix.rstrip(".") or "top level"
+        raise ConfigError(f"{source}: {where} must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown key '{prefix}{unknown[0]}' (known: {', '.join(sorted(fields))})"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        key = f"{prefix}{name}"
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            kwargs[name] = _build(hint, value, prefix=key + ".", source=source)
+        else:
+            kwargs[name] = _coerce(value, hint, key=key, source=source)
+            _check_bounds(kwargs[name], fields[name].metadata, key=key, source=source)
+    return cls(**kwargs)
+
+
+def _coerce(value: Any, hint: Any, *, key: str, source: str) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _coerce(value, inner, key=key, source=source)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{source}: '{key}' must be a list, got {value!r}")
+        return tuple(_coerce(v, args[0], key=key, source=source) for v in value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {hint!r} for {key}")
+
+
+def _check_bounds(value: Any, meta: Any, *, key: str, source: str) -> None:
+    values = value if isinstance(value, tuple) else (value,)
+    for v in values:
+        if v is None:
+            continue
+        if "choices" in meta and v not in meta["choices"]:
+            raise ConfigError(f"{source}: '{key}' must be one of {', '.join(meta['choices'])}, got {v!r}")
+        if "min" in meta and v < meta["min"]:
+            raise ConfigError(f"{source}: '{key}' = {v} is below its minimum {meta['min']}")
+        if "max" in meta and v > meta["max"]:
+            raise ConfigError(f"{source}: '{key}' = {v} is above its maximum {meta['max']}")
+
+
+def validate(cfg: Config) -> Config:
+    """Re-check a programmatically built config against the same rules as a file."""
+    return from_dict(to_dict(cfg), source="config")
+
+
+def _cross_check(cfg: Config, *, source: str) -> None:
+    if cfg.keyframes.window % 2 == 0:
+        raise ConfigError(f"{source}: 'keyframes.window' must be odd so that a middle keyframe exists")
+    if cfg.describe.inner_radius_m >= cfg.describe.outer_radius_m:
+        raise ConfigError(f"{source}: 'describe.inner_radius_m' must be smaller than 'describe.outer_radius_m'")
+    if 2 * cfg.describe.outer_radius_m > cfg.image.size_m:
+        raise ConfigError(f"{source}: 'describe.outer_radius_m' must fit in the imprint (2 R^o <= image.size_m)")

@@ -1,0 +1,310 @@
+"""Geometry shared by every stage: SE(2) poses, the map projection, georeferences, and the one
+pixel <-> metric mapping of imprints.
+
+Frames (see ``docs/conventions.md``):
+
+* ``G``   -- the database's projected map frame: x east, y north, metres (a transverse Mercator
+  projection centred on the map, recorded in :class:`Projection`).
+* ``L_k`` -- the vehicle (LiDAR) frame of frame k: x forward, y left, z up.
+* ``W``   -- the local world frame of a sequence's ground truth (for KITTI: the Velodyne frame of
+  frame 0). A :class:`Georeference` ties ``W`` to WGS84.
+
+Poses are named ``T_a_b``: they map points given in frame b to frame a.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Literal
+
+import numpy as np
+import pyproj
+
+from .errors import InterkeyError
+
+EARTH_RADIUS_M = 6378137.0
+"""Equatorial radius used by KITTI's spherical-Mercator pose convention."""
+
+
+# ---------------------------------------------------------------------------------------------
+# SE(2)
+# ---------------------------------------------------------------------------------------------
+
+
+def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
+    """Wrap radians to [-pi, pi); works on floats and arrays alike."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class SE2:
+    """A rigid transform of the plane: rotation by ``yaw`` (radians, counter-clockwise) then
+    translation by ``(x, y)`` (metres). As ``T_a_b`` it maps points of frame b into frame a."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+
+    @staticmethod
+    def identity() -> SE2:
+        return SE2(0.0, 0.0, 0.0)
+
+    @staticmethod
+    def from_matrix(m: np.ndarray) -> SE2:
+        """From a (3, 3) homogeneous matrix, or the planar part of a (4, 4) one (yaw from its
+        rotation's first column, translation from its x and y)."""
+        m = np.asarray(m, dtype=float)
+        if m.shape == (4, 4):
+            return SE2(float(m[0, 3]), float(m[1, 3]), math.atan2(m[1, 0], m[0, 0]))
+        if m.shape == (3, 3):
+            return SE2(float(m[0, 2]), float(m[1, 2]), math.atan2(m[1, 0], m[0, 0]))
+        raise ValueError(f"expected a (3, 3) or (4, 4) matrix, got {m.shape}")
+
+    def matrix(self) -> np.ndarray:
+        """(3, 3) float64 homogeneous matrix."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([[c, -s, self.x], [s, c, self.y], [0.0, 0.0, 1.0]])
+
+    def matrix4(self) -> np.ndarray:
+        """(4, 4) float64 homogeneous matrix of the same motion in 3-D (z and roll/pitch zero)."""
+        m = np.eye(4)
+        m[:2, :2] = self.matrix()[:2, :2]
+        m[:2, 3] = (self.x, self.y)
+        return m
+
+    def __matmul__(self, other: SE2) -> SE2:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return SE2(
+            self.x + c * other.x - s * other.y,
+            self.y + s * other.x + c * other.y,
+            float(wrap_angle(self.yaw + other.yaw)),
+        )
+
+    def inverse(self) -> SE2:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return SE2(-(c * self.x + s * self.y), s * self.x - c * self.y, float(wrap_angle(-self.yaw)))
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Map (N, 2) points of frame b into frame a; returns (N, 2) float64."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.column_stack((c * p[:, 0] - s * p[:, 1] + self.x, s * p[:, 0] + c * p[:, 1] + self.y))
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(2,) float64 translation."""
+        return np.array([self.x, self.y])
+
+
+def planar(T: np.ndarray) -> np.ndarray:
+    """Planar part of a stack of 3-D poses: (N, 4, 4) -> (N, 3) float64 columns x, y, yaw."""
+    T = np.asarray(T, dtype=float)
+    return np.column_stack((T[:, 0, 3], T[:, 1, 3], np.arctan2(T[:, 1, 0], T[:, 0, 0])))
+
+
+# ---------------------------------------------------------------------------------------------
+# Map projection
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Projection:
+    """A transverse Mercator projection (WGS84, scale 1) centred on ``(lat0, lon0)`` degrees; it
+    defines the metric frame G of a map and of the database built from it (x east, y north, m).
+
+    Within the few kilometres of a map the scale error is below 1e-6 and meridian convergence is
+    handled by :func:`Projection.heading`."""
+
+    lat0: float
+    lon0: float
+
+    @property
+    def proj_string(self) -> str:
+        return (
+            f"+proj=tmerc +lat_0={self.lat0:.9f} +lon_0={self.lon0:.9f} +k=1 +x_0=0 +y_0=0 "
+            "+ellps=WGS84 +units=m +no_defs"
+        )
+
+    @staticmethod
+    def centred_on(lat: np.ndarray, lon: np.ndarray) -> Projection:
+        """The projection centred on the middle of the bounding box of the given degrees."""
+        lat = np.asarray(lat, dtype=float)
+        lon = np.asarray(lon, dtype=float)
+        if lat.size == 0:
+            raise InterkeyError("cannot centre a projection on no coordinates")
+        return Projection(
+            round(float(lat.min() + lat.max()) / 2.0, 7), round(float(lon.min() + lon.max()) / 2.0, 7)
+        )
+
+    def forward(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+        """WGS84 degrees -> (N, 2) float64 metres in G."""
+        x, y = _transformer(self.proj_string, forward=True).transform(
+            np.asarray(lon, dtype=float), np.asarray(lat, dtype=float)
+        )
+        return np.column_stack((np.atleast_1d(x), np.atleast_1d(y)))
+
+    def inverse(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) metres in G -> (lat, lon) degrees, each (N,) float64."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        lon, lat = _transformer(self.proj_string, forward=False).transform(xy[:, 0], xy[:, 1])
+        return np.atleast_1d(lat), np.atleast_1d(lon)
+
+    def to_dict(self) -> dict[str, object]:
+        return {"kind": "tmerc", "lat0": self.lat0, "lon0": self.lon0, "proj": self.proj_string}
+
+    @staticmethod
+    def from_dict(d: dict[str, object]) -> Projection:
+        return Projection(float(d["lat0"]), float(d["lon0"]))  # type: ignore[arg-type]
+
+
+@lru_cache(maxsize=32)
+def _transformer(proj_string: str, *, forward: bool) -> pyproj.Transformer:
+    crs = pyproj.CRS.from_proj4(proj_string)
+    wgs84 = pyproj.CRS.from_epsg(4326)
+    src, dst = (wgs84, crs) if forward else (crs, wgs84)
+    return pyproj.Transformer.from_crs(src, dst, always_xy=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Georeference of a sequence's ground-truth world frame W
+# ---------------------------------------------------------------------------------------------
+
+Convention = Literal["mercator", "enu", "tmerc"]
+
+
+@dataclass(frozen=True)
+class Georeference:
+    """Ties a sequence's ground-truth world frame ``W`` to WGS84.
+
+    ``T_local_W`` (4, 4) maps W into a local metric frame (x east, y north, z up, metres) whose
+    origin is ``(lat0, lon0, alt0)``. The local frame is turned into degrees by ``convention``:
+
+    * ``"mercator"`` -- KITTI's spherical Mercator (devkit ``convertOxtsToPose``): scale cos(lat0),
+      R = 6378137 m. The KITTI odometry ground truth is in this metric.
+    * ``"enu"``      -- WGS84 topocentric east-north-up.
+    * ``"tmerc"``    -- the transverse Mercator :class:`Projection` centred on (lat0, lon0); the
+      simulator writes this one, so that W is exactly the frame G of its map.
+    """
+
+    lat0: float
+    lon0: float
+    alt0: float
+    convention: Convention
+    T_local_W: np.ndarray
+
+    def local_to_latlon(self, en: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) east/north metres of the local frame -> (lat, lon) degrees, (N,) each."""
+        en = np.asarray(en, dtype=float).reshape(-1, 2)
+        if self.convention == "tmerc":
+            return Projection(self.lat0, self.lon0).inverse(en)
+        if self.convention == "mercator":
+            s = math.cos(math.radians(self.lat0))
+            x0 = s * EARTH_RADIUS_M * math.radians(self.lon0)
+            y0 = s * EARTH_RADIUS_M * math.log(math.tan(math.pi / 4 + math.radians(self.lat0) / 2))
+            lon = np.degrees((x0 + en[:, 0]) / (s * EARTH_RADIUS_M))
+            lat = np.degrees(2.0 * np.arctan(np.exp((y0 + en[:, 1]) / (s * EARTH_RADIUS_M))) - math.pi / 2)
+            return lat, lon
+        if self.convention == "enu":
+            t = _enu_transformer(self.lat0, self.lon0, self.alt0)
+            lon, lat, _ = t.transform(en[:, 0], en[:, 1], np.zeros(len(en)), direction="INVERSE")
+            return np.atleast_1d(lat), np.atleast_1d(lon)
+        raise InterkeyError(f"unknown georeference convention {self.convention!r}")
+
+    def world_to_latlon(self, xy_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) points in W (z = 0 in W) -> (lat, lon) degrees."""
+        xy_W = np.asarray(xy_W, dtype=float).reshape(-1, 2)
+        p = np.column_stack((xy_W, np.zeros(len(xy_W)), np.ones(len(xy_W))))
+        local = p @ np.asarray(self.T_local_W, dtype=float).T
+        return self.local_to_latlon(local[:, :2])
+
+    def poses_in(self, projection: Projection, T_W_L: np.ndarray) -> np.ndarray:
+        """Vehicle poses (N, 4, 4) in W -> (N, 3) float64 x, y, yaw in the frame G of
+        ``projection`` (metres, radians). Yaw is the heading of the vehicle's x axis, measured in G
+        by projecting a point 10 m ahead, so meridian convergence and scale are accounted for."""
+        T = np.asarray(T_W_L, dtype=float).reshape(-1, 4, 4)
+        origin = T[:, :2, 3]
+        ahead = (T @ np.array([10.0, 0.0, 0.0, 1.0]))[:, :2]
+        # The ahead point is taken in W's plane: roll and pitch only shorten it, not turn it.
+        lat, lon = self.world_to_latlon(np.vstack((origin, ahead)))
+        g = projection.forward(lat, lon)
+        n = len(T)
+        d = g[n:] - g[:n]
+        return np.column_stack((g[:n], np.arctan2(d[:, 1], d[:, 0])))
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "lat0": self.lat0,
+            "lon0": self.lon0,
+            "alt0": self.alt0,
+            "convention": self.convention,
+            "T_local_W": np.asarray(self.T_local_W, dtype=float).tolist(),
+        }
+
+    @staticmethod
+    def from_dict(d: dict[str, object], *, source: str = "georeference") -> Georeference:
+        try:
+            T = np.asarray(d["T_local_W"], dtype=float)
+            conv = str(d["convention"])
+            if T.shape != (4, 4):
+                raise ValueError("T_local_W must be a 4x4 matrix")
+            if conv not in ("mercator", "enu", "tmerc"):
+                raise ValueError(f"unknown convention {conv!r}")
+            return Georeference(
+                float(d["lat0"]), float(d["lon0"]), float(d.get("alt0", 0.0)), conv, T  # type: ignore[arg-type]
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InterkeyError(f"{source}: not a valid georeference ({exc})") from exc
+
+
+@lru_cache(maxsize=16)
+def _enu_transformer(lat0: float, lon0: float, alt0: float) -> pyproj.Transformer:
+    topo = (
+        f"+proj=pipeline +step +proj=cart +ellps=WGS84 +step +proj=topocentric +ellps=WGS84 "
+        f"+lat_0={lat0} +lon_0={lon0} +h_0={alt0}"
+    )
+    geo = "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad +step "
+    return pyproj.Transformer.from_pipeline(geo + topo.removeprefix("+proj=pipeline "))
+
+
+# ---------------------------------------------------------------------------------------------
+# Imprint pixels <-> metres. The only place that knows how an imprint is laid out.
+# ---------------------------------------------------------------------------------------------
+
+
+def image_size(size_m: float, resolution: float) -> int:
+    """M = round(S / r): side of an imprint in pixels (S = 120 m, r = 0.16 m/px -> 750)."""
+    return int(round(size_m / resolution))
+
+
+def metric_to_pixel(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
+    """(N, 2) metres (x, y) in an imprint's frame -> (N, 2) float64 (row, col), continuous.
+
+    The frame's origin is the image centre; +x points along increasing columns, +y along
+    decreasing rows (up). Pixel (row, col) covers [row, row + 1) x [col, col + 1), so its centre
+    is at (row + 0.5, col + 0.5)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    half = m / 2.0
+    return np.column_stack((half - xy[:, 1] / resolution, half + xy[:, 0] / resolution))
+
+
+def pixel_to_metric(rc: np.ndarray, m: int, resolution: float) -> np.ndarray:
+    """Inverse of :func:`metric_to_pixel`: (N, 2) (row, col) -> (N, 2) metres (x, y). Integer
+    indices give the metric position of the pixel's corner; add 0.5 for its centre."""
+    rc = np.asarray(rc, dtype=float).reshape(-1, 2)
+    half = m / 2.0
+    return np.column_stack(((rc[:, 1] - half) * resolution, (half - rc[:, 0]) * resolution))
+
+
+def pixel_centres_to_metric(rows: np.ndarray, cols: np.ndarray, m: int, resolution: float) -> np.ndarray:
+    """Metric (x, y) of the centres of integer pixels: (N,) rows, (N,) cols -> (N, 2) metres."""
+    return pixel_to_metric(np.column_stack((np.asarray(rows) + 0.5, np.asarray(cols) + 0.5)), m, resolution)
+
+
+def angle_in_image(v: np.ndarray) -> np.ndarray:
+    """Direction angle of (N, 2) metric vectors of an imprint's frame in [0, 2 pi), counter-
+    clockwise from +x (image right). It is the "angle in the image coordinate system" that breaks
+    ties between symmetric orientations (Sec. III-C2)."""
+    v = np.asarray(v, dtype=float).reshape(-1, 2)
+    return np.mod(np.arctan2(v[:, 1], v[:, 0]), 2.0 * math.pi)
