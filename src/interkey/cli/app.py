@@ -55,3 +55,15 @@ def progress_bar(description: str, *, enabled: bool = True) -> Iterator[Progress
             bar.update(task, completed=done, total=total)
 
         yield update
+
+
+MapArgument = typer.Argument(
+    ...,
+    help="OSM map: .osm, .osm.bz2, .osm.pbf, or a GeoJSON roads file (buildings: --buildings).",
+    show_default=False,
+)
+BuildingsOption = typer.Option(
+    None,
+    "--buildings",
+    help="GeoJSON buildings for a GeoJSON roads MAP (default: the sibling *_buildings.geojson).",
+)
