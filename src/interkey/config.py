@@ -41,7 +41,7 @@ class ImageConfig:
     @property
     def pixels(self) -> int:
         """M = round(S / r)."""
-        return int(round(self.size_m / self.resolution))
+        return round(self.size_m / self.resolution)
 
 
 ROAD_PRESETS = ("paper", "drive", "custom")
@@ -81,14 +81,55 @@ class KeyframeConfig:
 class LidarConfig:
     """Semantic masks and the point-cloud side of Sec. III-B."""
 
-    road_labels: tuple[int, ...] = _f((40, 44), "SemanticKITTI raw label ids that count as road")
+    road_labels: tuple[int, ...] = _f(
+        (40, 44, 60), "SemanticKITTI raw label ids that count as road (60: lane marking, on the road)"
+    )
     building_labels: tuple[int, ...] = _f((50,), "SemanticKITTI raw label ids that count as building")
-    max_range_m: float = _f(60.0, "points farther than this from their scan's sensor are dropped", min=1.0, max=300.0)
-    closing_radius_m: float = _f(1.0, "radius of the disk closing the road surface, metres", min=0.0, max=20.0)
-    opening_radius_m: float = _f(1.0, "radius of the disk opening the road surface, metres", min=0.0, max=20.0)
+    max_range_m: float = _f(
+        60.0, "points farther than this from their scan's sensor are dropped", min=1.0, max=300.0
+    )
+    building_min_height_m: float | None = _f(
+        0.5,
+        "building points lower than this above the scan's road plane are dropped as mislabelled ground "
+        "(null: keep all)",
+        min=0.0,
+        max=10.0,
+    )
+    closing_radius_m: float = _f(
+        1.0, "radius of the disk closing the road surface, metres", min=0.0, max=20.0
+    )
+    hole_area_m2: float = _f(
+        30.0, "enclosed holes of the closed road surface smaller than this are filled, m^2 (0: none)", min=0.0
+    )
+    opening_radius_m: float = _f(
+        1.0, "radius of the disk opening the road surface, metres", min=0.0, max=20.0
+    )
+    spur_length_m: float = _f(
+        5.0, "centreline spurs shorter than this (end to branch point) are pruned, metres (0: none)", min=0.0
+    )
     harris_k: float = _f(0.05, "Harris detector free parameter k", min=0.0, max=0.25)
     harris_block_m: float = _f(4.0, "Harris neighbourhood size, metres", min=0.1, max=50.0)
-    harris_threshold: float = _f(0.05, "corner response kept, relative to the image maximum", min=0.0, max=1.0)
+    harris_threshold: float = _f(
+        0.05, "corner response kept, relative to the image maximum", min=0.0, max=1.0
+    )
+    junction_radius_m: float | None = _f(
+        3.0,
+        "keep only Harris corners this close to a centreline branch point, metres (null: every corner)",
+        min=0.0,
+        max=100.0,
+    )
+    detect_max_distance_m: float | None = _f(
+        None, "ignore intersection candidates farther than this from the vehicle, metres (null: any)", min=0.0
+    )
+    refine_inner_m: float = _f(
+        8.0, "inner radius of the annulus whose centreline pieces refine a detection, metres", min=0.0, max=100.0
+    )
+    refine_outer_m: float | None = _f(
+        20.0,
+        "outer radius of that annulus, metres (null: keep the Harris corner as the detection)",
+        min=0.0,
+        max=200.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -97,9 +138,23 @@ class DescribeConfig:
 
     outer_radius_m: float = _f(40.0, "R^o: descriptor outer radius, metres", min=1.0, max=500.0)
     inner_radius_m: float = _f(10.0, "R^i: discrepant region radius, metres", min=0.5, max=500.0)
-    symmetry_threshold: float = _f(0.1, "tau^s: |summary vector| at or below which a site is symmetric", min=0.0, max=10.0)
+    symmetry_threshold: float = _f(
+        0.1, "tau^s: |summary vector| at or below which a site is symmetric", min=0.0, max=10.0
+    )
     rings: int = _f(8, "N^r: pattern rings", min=1, max=64)
     base_cells: int = _f(8, "N^b: cells of the innermost ring", min=1, max=64)
+    min_branch_length_m: float = _f(
+        3.0,
+        "branches, skeleton spurs and junction arms shorter than this inside the annulus are ignored",
+        min=0.0,
+        max=100.0,
+    )
+    cell_alignment: str = _f(
+        "centred",
+        "centred: the first cell of every ring is centred on the characteristic orientation; "
+        "edge: it starts there (the characteristic branch then lies on a cell boundary)",
+        choices=("centred", "edge"),
+    )
 
 
 @dataclass(frozen=True)
@@ -124,23 +179,64 @@ class MatchConfig:
 
 
 @dataclass(frozen=True)
+class LocalizeConfig:
+    """Georeferencing and tracking of Sec. III-D2."""
+
+    causal: bool = _f(
+        True,
+        "a match georeferences frames only from the frame at which its window is complete "
+        "(online behaviour); false: also the frames between the window centre and that frame",
+    )
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """The LiDAR simulator (see interkey.sim)."""
 
     seed: int = _f(0, "seed of everything random in the simulated world, sensor and odometry", min=0)
-    azimuth_resolution_deg: float = _f(0.2, "horizontal angular step of the spinning LiDAR, degrees", min=0.01, max=10.0)
+    azimuth_resolution_deg: float = _f(
+        0.2, "horizontal angular step of the spinning LiDAR, degrees", min=0.01, max=10.0
+    )
     max_range_m: float = _f(120.0, "LiDAR range, metres", min=1.0, max=500.0)
     range_noise_m: float = _f(0.02, "standard deviation of range noise, metres", min=0.0, max=1.0)
-    offset_sigma_m: float = _f(1.5, "standard deviation of the smooth world-vs-map offset, metres", min=0.0, max=50.0)
-    offset_correlation_m: float = _f(300.0, "correlation length of that offset field, metres", min=1.0, max=100000.0)
+    offset_sigma_m: float = _f(
+        1.5, "standard deviation of the smooth world-vs-map offset, metres", min=0.0, max=50.0
+    )
+    offset_correlation_m: float = _f(
+        300.0, "correlation length of that offset field, metres", min=1.0, max=100000.0
+    )
     building_jitter_m: float = _f(0.5, "extra jitter of building outlines, metres", min=0.0, max=10.0)
     missing_building_share: float = _f(0.05, "share of OSM buildings absent from the world", min=0.0, max=1.0)
-    extra_building_share: float = _f(0.05, "world buildings absent from OSM, as a share of OSM's", min=0.0, max=1.0)
+    extra_building_share: float = _f(
+        0.05, "world buildings absent from OSM, as a share of OSM's", min=0.0, max=1.0
+    )
     tree_spacing_m: float = _f(12.0, "mean spacing of street trees, metres (0: none)", min=0.0, max=1000.0)
     parked_car_share: float = _f(0.3, "share of kerb length occupied by parked cars", min=0.0, max=1.0)
-    label_error_rate: float = _f(0.03, "share of points whose label the segmentation model corrupts", min=0.0, max=1.0)
-    odometry_drift: float = _f(0.01, "odometry translation drift, fraction of distance travelled", min=0.0, max=1.0)
-    odometry_heading_walk_deg: float = _f(0.05, "heading random walk, degrees per sqrt(metre)", min=0.0, max=10.0)
+    label_error_rate: float = _f(
+        0.06, "share of points whose label the segmentation model corrupts (RangeNet++-like patches)", min=0.0, max=1.0
+    )
+    odometry_drift: float = _f(
+        0.01, "odometry translation drift, fraction of distance travelled", min=0.0, max=1.0
+    )
+    odometry_heading_walk_deg: float = _f(
+        0.05, "heading random walk, degrees per sqrt(metre)", min=0.0, max=10.0
+    )
+    sensor_height_m: float = _f(1.73, "height of the LiDAR above the road surface, metres", min=0.1, max=10.0)
+    min_range_m: float = _f(2.0, "returns closer than this (the ego vehicle) are dropped, metres", min=0.0, max=50.0)
+    sidewalk_width_m: float = _f(2.5, "mean sidewalk width beside residential-class streets, metres (+-30 %)", min=0.0, max=20.0)
+    parking_strip_share: float = _f(0.5, "share of residential/tertiary streets with a 2.2 m parking strip", min=0.0, max=1.0)
+    street_tree_share: float = _f(0.7, "share of drivable streets lined with trees", min=0.0, max=1.0)
+    garden_tree_density_per_ha: float = _f(20.0, "trees per hectare in gardens and blocks", min=0.0, max=2000.0)
+    park_tree_density_per_ha: float = _f(40.0, "trees per hectare in parks (forests: ten times more)", min=0.0, max=2000.0)
+    bush_density_per_ha: float = _f(60.0, "bushes per hectare in gardens and blocks", min=0.0, max=5000.0)
+    hedge_share: float = _f(0.35, "share of the property line along sidewalks that is hedge", min=0.0, max=1.0)
+    fence_share: float = _f(0.25, "share of the property line that is a (see-through) fence", min=0.0, max=1.0)
+    wall_share: float = _f(0.15, "share of the property line that is a low wall", min=0.0, max=1.0)
+    pole_spacing_m: float = _f(35.0, "mean spacing of street lamps along sidewalks, metres (0: none)", min=0.0, max=10000.0)
+    crown_extinction_per_m: float = _f(0.5, "how opaque tree crowns are: beam extinction per metre of crown", min=0.0, max=100.0)
+    lane_offset_m: float = _f(1.75, "random routes: drive this far right of the centreline (at most a quarter of the width), metres", min=0.0, max=10.0)
+    speed_min_mps: float = _f(8.0, "random routes: cruising speed on residential streets, m/s", min=0.5, max=60.0)
+    speed_max_mps: float = _f(13.0, "random routes: cruising speed on main roads, m/s", min=0.5, max=60.0)
 
 
 @dataclass(frozen=True)
@@ -162,6 +258,7 @@ class Config:
     describe: DescribeConfig = field(default_factory=DescribeConfig)
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
     match: MatchConfig = field(default_factory=MatchConfig)
+    localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
 
@@ -300,6 +397,10 @@ def _cross_check(cfg: Config, *, source: str) -> None:
     if cfg.keyframes.window % 2 == 0:
         raise ConfigError(f"{source}: 'keyframes.window' must be odd so that a middle keyframe exists")
     if cfg.describe.inner_radius_m >= cfg.describe.outer_radius_m:
-        raise ConfigError(f"{source}: 'describe.inner_radius_m' must be smaller than 'describe.outer_radius_m'")
+        raise ConfigError(
+            f"{source}: 'describe.inner_radius_m' must be smaller than 'describe.outer_radius_m'"
+        )
     if 2 * cfg.describe.outer_radius_m > cfg.image.size_m:
-        raise ConfigError(f"{source}: 'describe.outer_radius_m' must fit in the imprint (2 R^o <= image.size_m)")
+        raise ConfigError(
+            f"{source}: 'describe.outer_radius_m' must fit in the imprint (2 R^o <= image.size_m)"
+        )

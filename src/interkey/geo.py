@@ -252,7 +252,11 @@ class Georeference:
             if conv not in ("mercator", "enu", "tmerc"):
                 raise ValueError(f"unknown convention {conv!r}")
             return Georeference(
-                float(d["lat0"]), float(d["lon0"]), float(d.get("alt0", 0.0)), conv, T  # type: ignore[arg-type]
+                float(d["lat0"]),
+                float(d["lon0"]),
+                float(d.get("alt0", 0.0)),
+                conv,
+                T,  # type: ignore[arg-type]
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InterkeyError(f"{source}: not a valid georeference ({exc})") from exc
@@ -275,7 +279,7 @@ def _enu_transformer(lat0: float, lon0: float, alt0: float) -> pyproj.Transforme
 
 def image_size(size_m: float, resolution: float) -> int:
     """M = round(S / r): side of an imprint in pixels (S = 120 m, r = 0.16 m/px -> 750)."""
-    return int(round(size_m / resolution))
+    return round(size_m / resolution)
 
 
 def metric_to_pixel(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:

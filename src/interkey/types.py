@@ -52,11 +52,11 @@ class RoadGraph:
 
     @property
     def n_nodes(self) -> int:
-        return int(len(self.node_ids))
+        return len(self.node_ids)
 
     @property
     def n_edges(self) -> int:
-        return int(len(self.edges))
+        return len(self.edges)
 
     def degree(self) -> np.ndarray:
         """(N,) int64 number of incident segments of every node."""

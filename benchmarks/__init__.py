@@ -1,0 +1,1 @@
+"""Benchmarks: scripts that print medians (run them with `python -m benchmarks.<name>`)."""

@@ -1,0 +1,346 @@
+"""Tables in the shape of the paper's Tables I, III and IV, and the results JSON.
+
+Every table function returns a string, Markdown (``fmt="markdown"``, for files and docs) or plain
+aligned text (``fmt="text"``, for the terminal). Our numbers come in as FRACTIONS (the dicts of
+:mod:`interkey.evaluation.metrics`, or any dict with the same keys) and are printed in PERCENT with
+two decimals, as in the paper; a missing or NaN value prints as ``-``. The paper's own numbers
+(:mod:`interkey.evaluation.published`) are printed beside ours in rows labelled
+``published (real KITTI)``, never mixed into our averages.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import InputFileError, InterkeyError
+from ..fileio import atomic_write_text
+from . import metrics, published
+from .published import PUBLISHED_LABEL, display_name
+
+Format = Literal["markdown", "text"]
+MISSING = "-"
+"""What a table prints for a missing or NaN value."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Rendering
+# ---------------------------------------------------------------------------------------------
+
+
+def render_table(
+    header: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    *,
+    fmt: Format = "markdown",
+    align: str | None = None,
+    title: str | None = None,
+) -> str:
+    """A table as a string.
+
+    Parameters
+    ----------
+    header
+        Column titles.
+    rows
+        Cells, already formatted; every row as long as ``header``.
+    fmt
+        ``"markdown"`` (a GitHub pipe table) or ``"text"`` (columns padded with spaces under a
+        dashed rule).
+    align
+        One letter per column, ``l`` or ``r``; default: first column left, the rest right.
+    title
+        A line above the table (Markdown: bold).
+    """
+    n = len(header)
+    if any(len(r) != n for r in rows):
+        raise ValueError(f"every row needs {n} cells")
+    align = align or "l" + "r" * (n - 1)
+    if len(align) != n or set(align) - {"l", "r"}:
+        raise ValueError(f"align must be {n} letters of 'l'/'r', got {align!r}")
+    lines: list[str] = []
+    if fmt == "markdown":
+        if title:
+            lines += [f"**{title}**", ""]
+        lines.append("| " + " | ".join(header) + " |")
+        lines.append("|" + "|".join(":---" if a == "l" else "---:" for a in align) + "|")
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+    elif fmt == "text":
+        widths = [max(len(c) for c in col) for col in zip(header, *rows, strict=True)]
+
+        def line(cells: Sequence[str]) -> str:
+            cols = zip(cells, widths, align, strict=True)
+            return "  ".join(c.ljust(w) if a == "l" else c.rjust(w) for c, w, a in cols).rstrip()
+
+        if title:
+            lines.append(title)
+        lines.append(line(header))
+        lines.append("  ".join("-" * w for w in widths))
+        lines += [line(r) for r in rows]
+    else:
+        raise ValueError(f"fmt must be 'markdown' or 'text', got {fmt!r}")
+    return "\n".join(lines) + "\n"
+
+
+def pct(fraction: float | None) -> str:
+    """A fraction as percent with two decimals (0.6781 -> ``"67.81"``); ``-`` for None/NaN."""
+    if fraction is None or not math.isfinite(fraction):
+        return MISSING
+    return f"{100.0 * fraction:.2f}"
+
+
+def _fraction(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _pub(percent: float | None) -> str:
+    return MISSING if percent is None else f"{percent:.2f}"
+
+
+def _int(v: Any) -> str:
+    """A count; ``-`` for None, NaN or a negative "unknown" marker."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)) or int(v) < 0:
+        return MISSING
+    return str(int(v))
+
+
+def _ordered(keys: Iterable[str], first: Iterable[str]) -> list[str]:
+    """``first`` (the paper's order) where present in ``keys``, then the rest of ``keys`` in their order."""
+    keys = list(dict.fromkeys(keys))
+    return [k for k in first if k in keys] + [k for k in keys if k not in first]
+
+
+# ---------------------------------------------------------------------------------------------
+# Table III: intersection matching
+# ---------------------------------------------------------------------------------------------
+
+
+def table_matching(
+    results_by_method: Mapping[str, Any],
+    *,
+    published_rows: bool = True,
+    near: bool = False,
+    label: str = "this run",
+    fmt: Format = "markdown",
+    title: str | None = "Recall@TopN (%) of intersection matching and feature size (bytes)",
+) -> str:
+    """Table III: Recall@Top1/5/10 (%) averaged over sequences, and the feature size.
+
+    Parameters
+    ----------
+    results_by_method
+        method key -> one already averaged result: a :class:`~metrics.MatchingResult` (one
+        sequence) or a dict with ``recall_top1/5/10`` (fractions), ``descriptor_bytes`` and
+        ``queries``, e.g. :func:`metrics.average_matching` of the method's sequences.
+    published_rows
+        Add the paper's Table III rows (all three methods), labelled ``published (real KITTI)``,
+        each right after our row of the same method.
+    near
+        Add a row per method with the recall over the near queries only (``recall_near_top*``,
+        the queries within the true-match radius of some map intersection), where the result
+        has those keys.
+    label
+        The "Source" of our rows (say what data they come from, e.g. ``"simulated KITTI 00"``).
+    fmt, title
+        See :func:`render_table`.
+    """
+    ours = {m: metrics.result_dict(r) for m, r in results_by_method.items()}
+    methods = _ordered([*ours, *(published.TABLE_III if published_rows else ())], published.TABLE_III)
+    rows: list[list[str]] = []
+    for m in methods:
+        name = display_name(m)
+        if m in ours:
+            r = ours[m]
+            recalls = [pct(r.get(f"recall_top{n}")) for n in metrics.TOPN_REPORTED]
+            rows.append([name, label, *recalls, _int(r.get("descriptor_bytes")), _int(r.get("queries"))])
+            if near and any(r.get(f"recall_near_top{n}") is not None for n in metrics.TOPN_REPORTED):
+                recalls = [pct(r.get(f"recall_near_top{n}")) for n in metrics.TOPN_REPORTED]
+                rows.append([name, f"{label}, near queries", *recalls, MISSING, _int(r.get("queries_near"))])
+        if published_rows and m in published.TABLE_III:
+            p = published.TABLE_III[m]
+            recalls = [_pub(p.recall_top1), _pub(p.recall_top5), _pub(p.recall_top10)]
+            rows.append([name, PUBLISHED_LABEL, *recalls, str(p.descriptor_bytes), MISSING])
+    header = ["Method", "Source", "Top 1", "Top 5", "Top 10", "Feature size [B]", "Queries"]
+    return render_table(header, rows, fmt=fmt, align="llrrrrr", title=title)
+
+
+# ---------------------------------------------------------------------------------------------
+# Table IV: global localization
+# ---------------------------------------------------------------------------------------------
+
+
+def table_localization(
+    results_by_seq_method: Mapping[str, Mapping[str, Any]],
+    *,
+    radii: Sequence[float] = (2.0, 5.0, 10.0),
+    sequences: Sequence[str] | None = None,
+    published_rows: bool = True,
+    label: str = "this run",
+    fmt: Format = "markdown",
+    title: str | None = "Recall@K m (%) of global localization per sequence and the frame-weighted average",
+) -> str:
+    """Table IV: Recall@K m (%) per sequence and the frame-weighted average, one row per method
+    and K (the paper prints K = 5 m only; we add 2 m and 10 m).
+
+    Parameters
+    ----------
+    results_by_seq_method
+        sequence -> method key -> :class:`~metrics.LocalizationResult` or a dict with
+        ``recall_<K>m`` (fractions, see :func:`metrics.recall_key`) and ``frames``.
+    radii
+        The K printed for our methods.
+    sequences
+        Column order; default: our sequences in the order given, then (with ``published_rows``)
+        the paper's sequences we lack.
+    published_rows
+        Add the paper's Table IV rows (OSM Context, BDF, InterKey; Recall@5 m only), labelled
+        ``published (real KITTI)``; their "Average" is the paper's printed value.
+    label, fmt, title
+        As for :func:`table_matching`.
+
+    The "Average" of our rows is :func:`metrics.weighted_average` over the printed sequences,
+    weighted by their ``frames`` (sequences without a value skipped), as in the paper; the
+    published rows' "Average" is the paper's own, over its eight sequences.
+    """
+    ours: dict[str, dict[str, dict[str, Any]]] = {}
+    for seq, by_method in results_by_seq_method.items():
+        for m, r in by_method.items():
+            ours.setdefault(m, {})[seq] = metrics.result_dict(r)
+    if sequences is None:
+        extra = published.SEQUENCES if published_rows else ()
+        sequences = list(dict.fromkeys([*results_by_seq_method, *extra]))
+    methods = _ordered([*ours, *(published.TABLE_IV if published_rows else ())], published.TABLE_IV)
+    rows: list[list[str]] = []
+    for m in methods:
+        name = display_name(m)
+        for k in radii if m in ours else ():
+            key = metrics.recall_key(k)
+            by_seq = ours[m]
+            values = {s: _fraction(r.get(key)) for s, r in by_seq.items()}
+            weights = {s: int(r.get("frames", 0)) for s, r in by_seq.items()}
+            cells = [pct(values.get(s)) for s in sequences]
+            avg = metrics.weighted_average({s: values[s] for s in sequences if s in values}, weights)
+            rows.append([name, label, f"{k:g} m", *cells, pct(avg)])
+        if published_rows and m in published.TABLE_IV:
+            p = published.TABLE_IV[m]
+            cells = [_pub(p.recall_5m.get(s)) for s in sequences]
+            rows.append([name, PUBLISHED_LABEL, "5 m", *cells, _pub(p.average)])
+    header = ["Method", "Source", "K", *sequences, "Average"]
+    return render_table(header, rows, fmt=fmt, align="lll" + "r" * (len(sequences) + 1), title=title)
+
+
+# ---------------------------------------------------------------------------------------------
+# Table I: data
+# ---------------------------------------------------------------------------------------------
+
+_DATA_ROWS = (
+    ("distance_km", "Traveled distance [km]"),
+    ("frames", "#LiDAR point clouds"),
+    ("intersections", "#OSM intersection nodes"),
+)
+
+
+def table_data(
+    ours_by_seq: Mapping[str, Any],
+    *,
+    sequences: Sequence[str] | None = None,
+    published_rows: bool = True,
+    label: str = "this run",
+    fmt: Format = "markdown",
+    title: str | None = "Experimental data",
+) -> str:
+    """Table I: travelled distance (km), number of LiDAR point clouds (frames) and number of OSM
+    intersection nodes per sequence; each quantity as our row, then the paper's.
+
+    Parameters
+    ----------
+    ours_by_seq
+        sequence -> a dict (or object with ``to_dict``) with any of ``distance_km`` (float, km),
+        ``frames`` (int) and ``intersections`` (int, intersection nodes of the sequence's map).
+    sequences, published_rows, label, fmt, title
+        As for :func:`table_localization` (published values from :data:`published.TABLE_I`).
+    """
+    ours = {s: metrics.result_dict(r) for s, r in ours_by_seq.items()}
+    if sequences is None:
+        extra = published.SEQUENCES if published_rows else ()
+        sequences = list(dict.fromkeys([*ours, *extra]))
+    rows: list[list[str]] = []
+    for key, name in _DATA_ROWS:
+        if ours:
+            rows.append([name, label, *(_data_cell(key, ours.get(s, {}).get(key)) for s in sequences)])
+        if published_rows:
+            cells = []
+            for s in sequences:
+                p = published.TABLE_I.get(s)
+                cells.append(MISSING if p is None else _data_cell(key, getattr(p, key)))
+            rows.append([name, PUBLISHED_LABEL, *cells])
+    header = ["Sequence", "Source", *sequences]
+    return render_table(header, rows, fmt=fmt, align="ll" + "r" * len(sequences), title=title)
+
+
+def _data_cell(key: str, v: Any) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return MISSING
+    return f"{float(v):.2f}" if key == "distance_km" else str(int(v))
+
+
+# ---------------------------------------------------------------------------------------------
+# Results JSON
+# ---------------------------------------------------------------------------------------------
+
+
+def to_jsonable(obj: Any) -> Any:
+    """A structure of plain JSON types: objects with ``to_dict`` are converted, numpy arrays become
+    lists, numpy scalars Python numbers, tuples lists, non-string keys strings; NaN and inf become
+    ``None`` (JSON has no NaN)."""
+    if hasattr(obj, "to_dict") and callable(obj.to_dict):
+        return to_jsonable(obj.to_dict())
+    if isinstance(obj, Mapping):
+        return {_key(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
+
+
+def _key(k: Any) -> str:
+    return k if isinstance(k, str) else (f"{float(k):g}" if isinstance(k, (float, np.floating)) else str(k))
+
+
+def write_results_json(path: str | Path, results: Any) -> Path:
+    """Write ``results`` (see :func:`to_jsonable`) as indented JSON, atomically (a temporary file in
+    the same folder, then a rename). Raises :class:`InterkeyError` naming the file when it cannot be
+    written. Returns the path."""
+    text = json.dumps(to_jsonable(results), indent=2, allow_nan=False) + "\n"
+    try:
+        return atomic_write_text(path, text)
+    except OSError as exc:
+        raise InterkeyError(f"{path}: cannot write results ({exc.strerror or exc})") from exc
+
+
+def read_results_json(path: str | Path) -> Any:
+    """Read a file written by :func:`write_results_json` (``null`` stays ``None``); raises
+    :class:`InputFileError` when it is missing or not JSON."""
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputFileError(p, f"cannot read results ({exc.strerror or exc})") from exc
+    except json.JSONDecodeError as exc:
+        raise InputFileError(p, f"not valid JSON ({exc})") from exc

@@ -1,0 +1,478 @@
+"""Read an OpenStreetMap extract into projected :class:`~interkey.types.MapData` (Sec. III-A).
+
+Two kinds of input are understood:
+
+* OSM files -- ``.osm`` (XML), ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf`` (also plain ``.pbf``) --
+  read with pyosmium (``osmium.FileProcessor``) with node locations and area assembly, so that
+  closed ways and multipolygon relations (inner rings kept) become polygons.
+* GeoJSON exported from OSM with GDAL's OSM driver (``.geojson`` / ``.json``): roads are
+  LineString / MultiLineString features with the columns ``osm_id``, ``name``, ``highway`` and an
+  hstore string ``other_tags``; buildings are (Multi)Polygon features with a ``building`` column.
+  A roads file ``X_roads.geojson`` takes its buildings from ``X_buildings.geojson`` beside it
+  unless another file is named.
+
+Everything is projected to the metric frame G of one :class:`~interkey.geo.Projection` (default:
+centred on the bounding box of every node of the roads, buildings and areas read).
+
+Choices where OSM leaves room (documented in ``docs/map.md``):
+
+* The road graph holds every ``highway`` way, split at every node: one edge per pair of
+  consecutive nodes. Repeated consecutive nodes are skipped; a segment shared by several ways
+  is kept once, attributed to the way with the smallest OSM id. Nodes whose location is missing
+  from the extract cut their way there.
+* GeoJSON has no node ids: a vertex gets the negative id ``-(((lat7 + 9e8) << 32) | (lon7 +
+  1.8e9)) - 1`` from its coordinates in units of 1e-7 degree (OSM's precision), so vertices that
+  features share become one node, and ids are stable and never collide with real (positive) ids.
+* ``Way.tags`` holds every tag of the way except ``highway`` and ``name``, which are fields.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import shapely
+
+from ..errors import InputFileError, MapError
+from ..geo import Projection
+from ..types import Area, Building, MapData, RoadGraph, Way
+
+log = logging.getLogger(__name__)
+
+OSM_SUFFIXES = (".osm", ".osm.bz2", ".osm.gz", ".osm.pbf", ".pbf")
+GEOJSON_SUFFIXES = (".geojson", ".json")
+
+MapFormat = Literal["osm", "geojson"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Intermediate, unprojected records (degrees)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _RawRoad:
+    osm_id: int
+    tags: dict[str, str]
+    # (n,) int64 node ids and (n, 2) float64 (lat, lon) degrees; NaN marks a missing location.
+    node_ids: np.ndarray
+    latlon: np.ndarray
+
+
+@dataclass
+class _RawPolygon:
+    osm_id: int
+    tags: dict[str, str]
+    # One entry per outer ring: (exterior, [inner, ...]), each (n, 2) float64 (lat, lon) degrees.
+    parts: list[tuple[np.ndarray, list[np.ndarray]]] = field(default_factory=list)
+
+
+@dataclass
+class _Raw:
+    roads: list[_RawRoad] = field(default_factory=list)
+    polygons: list[_RawPolygon] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------------------
+# Public entry point
+# ---------------------------------------------------------------------------------------------
+
+
+def map_format(path: str | Path) -> MapFormat:
+    """``"osm"`` or ``"geojson"`` from the file name; anything else is an :class:`InputFileError`."""
+    name = Path(path).name.lower()
+    if name.endswith(OSM_SUFFIXES):
+        return "osm"
+    if name.endswith(GEOJSON_SUFFIXES):
+        return "geojson"
+    raise InputFileError(
+        path, f"unsupported map format (expected one of {', '.join(OSM_SUFFIXES + GEOJSON_SUFFIXES)})"
+    )
+
+
+def default_buildings_path(roads_path: str | Path) -> Path | None:
+    """The sibling buildings file of a GeoJSON roads file: the last ``_roads`` in the name
+    replaced by ``_buildings`` (``kitti00_roads.geojson`` -> ``kitti00_buildings.geojson``);
+    ``None`` when the name has no ``_roads``."""
+    p = Path(roads_path)
+    stem, sep, tail = p.name.rpartition("_roads")
+    if not sep:
+        return None
+    return p.with_name(f"{stem}_buildings{tail}")
+
+
+def read_map(
+    path: str | Path,
+    *,
+    buildings: str | Path | None = None,
+    projection: Projection | None = None,
+) -> MapData:
+    """Read an OSM extract (``.osm``, ``.osm.bz2``, ``.osm.pbf``) or OSM GeoJSON into map data.
+
+    Parameters
+    ----------
+    path
+        The map file. For GeoJSON it is the roads file (it may hold polygons, too).
+    buildings
+        A file to take the buildings from instead of the map's own (any supported format). For
+        a GeoJSON map it defaults to :func:`default_buildings_path`; if that file is absent only
+        the map's own building polygons count (a warning is logged when there are none).
+    projection
+        The projection to frame G; default: centred on the bounding box of all nodes read.
+
+    Returns
+    -------
+    MapData
+        ``roads`` holds every highway way (see the module docstring), ``buildings`` every
+        ``building=*`` polygon, ``areas`` the parks, grass, forest, parking and water polygons.
+        Node, way and building order is by OSM id, so the same data read from any of the
+        formats gives identical arrays.
+
+    Raises
+    ------
+    InputFileError
+        Missing, unreadable, truncated or malformed file.
+    MapError
+        The file is valid but holds no roads.
+    """
+    path = Path(path)
+    fmt = map_format(path)
+    raw = _read_raw(path, fmt)
+    if buildings is None and fmt == "geojson":
+        sibling = default_buildings_path(path)
+        if sibling is not None and sibling.is_file():
+            buildings = sibling
+        elif not any(_is_building(p.tags) for p in raw.polygons):
+            log.warning("%s: no buildings file (%s); the map has no buildings", path, sibling or "none given")
+    if buildings is not None:
+        extra = _read_raw(Path(buildings), map_format(buildings))
+        own = [p for p in raw.polygons if not _is_building(p.tags)]
+        raw.polygons = own + [p for p in extra.polygons if _is_building(p.tags)]
+    if not raw.roads:
+        raise MapError(f"{path}: the map has no roads (no highway ways)")
+    if projection is None:
+        projection = _centred_projection(raw, path)
+    return _assemble(raw, projection, source=str(path))
+
+
+def _read_raw(path: Path, fmt: MapFormat) -> _Raw:
+    if not path.exists():
+        raise InputFileError(path, "no such file")
+    if not path.is_file():
+        raise InputFileError(path, "not a file")
+    if fmt == "osm":
+        return _read_osm(path)
+    return _read_geojson(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# OSM through pyosmium
+# ---------------------------------------------------------------------------------------------
+
+_POLYGON_KEYS = ("building", "leisure", "landuse", "natural", "amenity", "water")
+
+
+def _read_osm(path: Path) -> _Raw:
+    import osmium  # deferred: importing it costs ~0.1 s, and GeoJSON users never need it
+
+    raw = _Raw()
+    missing = 0
+    # Locations are stored for every node before the filter runs, so the filter only spares the
+    # Python loop the untagged nodes; relations are handed to the area assembler regardless.
+    processor = (
+        osmium.FileProcessor(str(path))
+        .with_locations()
+        .with_areas(osmium.filter.KeyFilter(*_POLYGON_KEYS))
+        .with_filter(osmium.filter.EntityFilter(osmium.osm.WAY | osmium.osm.AREA))
+        .with_filter(osmium.filter.KeyFilter("highway", *_POLYGON_KEYS))
+    )
+    try:
+        for obj in processor:
+            if obj.is_way():
+                if "highway" not in obj.tags:
+                    continue
+                road, n_missing = _osm_road(obj)
+                missing += n_missing
+                raw.roads.append(road)
+            elif obj.is_area():
+                tags = {t.k: t.v for t in obj.tags}
+                if _is_building(tags) or _area_kind(tags) is not None:
+                    raw.polygons.append(_osm_polygon(obj, tags))
+    except RuntimeError as exc:
+        # pyosmium reports every format problem (bad XML, truncated bzip2 or PBF) this way.
+        raise InputFileError(path, f"not a readable OSM file ({exc})") from exc
+    if missing:
+        log.warning(
+            "%s: %d way nodes have no location in the extract; their ways are cut there", path, missing
+        )
+    return raw
+
+
+def _osm_road(way: Any) -> tuple[_RawRoad, int]:
+    n = len(way.nodes)
+    ids = np.empty(n, dtype=np.int64)
+    latlon = np.full((n, 2), np.nan)
+    missing = 0
+    for i, nr in enumerate(way.nodes):
+        ids[i] = nr.ref
+        loc = nr.location
+        if loc.valid():
+            latlon[i] = (loc.lat, loc.lon)
+        else:
+            missing += 1
+    tags = {t.k: t.v for t in way.tags}
+    return _RawRoad(int(way.id), tags, ids, latlon), missing
+
+
+def _osm_polygon(area: Any, tags: dict[str, str]) -> _RawPolygon:
+    poly = _RawPolygon(int(area.orig_id()), tags)
+    for outer in area.outer_rings():
+        ext = np.array([(n.lat, n.lon) for n in outer], dtype=float)
+        inners = [np.array([(n.lat, n.lon) for n in inner], dtype=float) for inner in area.inner_rings(outer)]
+        poly.parts.append((ext, inners))
+    return poly
+
+
+# ---------------------------------------------------------------------------------------------
+# GeoJSON exported from OSM (GDAL OSM driver layout)
+# ---------------------------------------------------------------------------------------------
+
+_HSTORE = re.compile(r'"((?:[^"\\]|\\.)*)"=>"((?:[^"\\]|\\.)*)"')
+_GEOJSON_SKIP = frozenset({"osm_id", "osm_way_id", "other_tags", "z_order"})
+
+
+def parse_hstore(text: str | None) -> dict[str, str]:
+    """The tags of a GDAL ``other_tags`` hstore string (``"k"=>"v","k2"=>"v2"``)."""
+    if not text:
+        return {}
+    return {_unescape(k): _unescape(v) for k, v in _HSTORE.findall(text)}
+
+
+def _unescape(s: str) -> str:
+    return re.sub(r"\\(.)", r"\1", s)
+
+
+def _read_geojson(path: Path) -> _Raw:
+    try:
+        data = json.loads(path.read_bytes())
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read file ({exc.strerror or exc})") from exc
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise InputFileError(path, f"not valid GeoJSON ({exc})") from exc
+    if not isinstance(data, dict) or not isinstance(data.get("features"), list):
+        raise InputFileError(path, "not valid GeoJSON (expected a FeatureCollection with a 'features' list)")
+    raw = _Raw()
+    for i, feature in enumerate(data["features"]):
+        try:
+            _geojson_feature(feature, i, raw)
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise InputFileError(path, f"not valid GeoJSON: feature {i} is malformed ({exc!r})") from exc
+    return raw
+
+
+def _geojson_feature(feature: dict[str, Any], index: int, raw: _Raw) -> None:
+    props = feature.get("properties") or {}
+    geom = feature.get("geometry")
+    if geom is None:
+        return
+    tags = parse_hstore(props.get("other_tags"))
+    tags.update({k: str(v) for k, v in props.items() if v is not None and k not in _GEOJSON_SKIP})
+    oid = props.get("osm_way_id") or props.get("osm_id")
+    osm_id = int(oid) if oid not in (None, "") else -1 - index
+    kind = geom["type"]
+    if kind in ("LineString", "MultiLineString"):
+        if "highway" not in tags:
+            return
+        lines = [geom["coordinates"]] if kind == "LineString" else geom["coordinates"]
+        for line in lines:
+            lonlat = np.asarray(line, dtype=float).reshape(-1, 2)
+            raw.roads.append(_RawRoad(osm_id, tags, geojson_node_ids(lonlat), lonlat[:, ::-1].copy()))
+    elif kind in ("Polygon", "MultiPolygon"):
+        if not (_is_building(tags) or _area_kind(tags) is not None):
+            return
+        polys = [geom["coordinates"]] if kind == "Polygon" else geom["coordinates"]
+        poly = _RawPolygon(osm_id, tags)
+        for rings in polys:
+            arrs = [np.asarray(r, dtype=float).reshape(-1, 2)[:, ::-1].copy() for r in rings]
+            if arrs:
+                poly.parts.append((arrs[0], arrs[1:]))
+        raw.polygons.append(poly)
+
+
+def geojson_node_ids(lonlat: np.ndarray) -> np.ndarray:
+    """Stable negative node ids of coordinates without OSM ids.
+
+    ``lonlat`` (N, 2) float64 degrees -> (N,) int64. Coordinates are rounded to 1e-7 degree
+    (OSM's storage precision); equal rounded coordinates give equal ids, different ones
+    different ids (the packing is exact: 31 bits of latitude above 32 bits of longitude)."""
+    q = np.rint(np.asarray(lonlat, dtype=float).reshape(-1, 2) * 1e7).astype(np.int64)
+    lon7 = q[:, 0] + 1_800_000_000
+    lat7 = q[:, 1] + 900_000_000
+    return -((lat7 << 32) | lon7) - 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Tags
+# ---------------------------------------------------------------------------------------------
+
+
+def _is_building(tags: dict[str, str]) -> bool:
+    return tags.get("building", "no") not in ("no", "")
+
+
+_AREA_RULES: tuple[tuple[str, frozenset[str], str], ...] = (
+    ("leisure", frozenset({"park", "garden", "playground"}), "park"),
+    ("landuse", frozenset({"grass", "meadow", "village_green", "recreation_ground", "greenfield"}), "grass"),
+    ("natural", frozenset({"grassland", "heath", "scrub"}), "grass"),
+    ("landuse", frozenset({"forest"}), "forest"),
+    ("natural", frozenset({"wood"}), "forest"),
+    ("amenity", frozenset({"parking"}), "parking"),
+    ("natural", frozenset({"water"}), "water"),
+    ("landuse", frozenset({"reservoir", "basin"}), "water"),
+)
+
+
+def _area_kind(tags: dict[str, str]) -> str | None:
+    """``park``, ``grass``, ``forest``, ``parking`` or ``water`` for a non-building area."""
+    for key, values, kind in _AREA_RULES:
+        if tags.get(key) in values:
+            return kind
+    return None
+
+
+_NUMBER = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)")
+
+
+def parse_number(text: str | None) -> float | None:
+    """The leading non-negative number of a tag value (``"2"``, ``"12.5 m"``, ``"3;4"``, ``"2,5"``),
+    or ``None``; units other than metres are not converted."""
+    if not text:
+        return None
+    m = _NUMBER.match(text)
+    return float(m.group(1).replace(",", ".")) if m else None
+
+
+# ---------------------------------------------------------------------------------------------
+# Assembly in frame G
+# ---------------------------------------------------------------------------------------------
+
+
+def _all_latlon(raw: _Raw) -> Iterator[np.ndarray]:
+    for r in raw.roads:
+        yield r.latlon
+    for p in raw.polygons:
+        for ext, inners in p.parts:
+            yield ext
+            yield from inners
+
+
+def _centred_projection(raw: _Raw, path: Path) -> Projection:
+    ll = np.concatenate(list(_all_latlon(raw)))
+    ll = ll[np.isfinite(ll).all(axis=1)]
+    if len(ll) == 0:
+        raise MapError(f"{path}: no node of the map has a location")
+    return Projection.centred_on(ll[:, 0], ll[:, 1])
+
+
+def _assemble(raw: _Raw, projection: Projection, *, source: str) -> MapData:
+    roads = _road_graph(raw.roads, projection, source=source)
+    buildings: list[Building] = []
+    areas: list[Area] = []
+    for p in sorted(raw.polygons, key=lambda p: p.osm_id):
+        geom = _project_polygon(p, projection)
+        if geom is None:
+            continue
+        if _is_building(p.tags):
+            buildings.append(
+                Building(
+                    p.osm_id,
+                    geom,
+                    levels=parse_number(p.tags.get("building:levels")),
+                    height=parse_number(p.tags.get("height")),
+                )
+            )
+        else:
+            kind = _area_kind(p.tags)
+            if kind is not None:
+                areas.append(Area(p.osm_id, kind, geom))
+    return MapData(projection, roads, tuple(buildings), tuple(areas), source)
+
+
+def _road_graph(roads: Sequence[_RawRoad], projection: Projection, *, source: str) -> RoadGraph:
+    order = sorted(range(len(roads)), key=lambda i: roads[i].osm_id)
+    roads = [roads[i] for i in order]
+    ids = np.concatenate([r.node_ids for r in roads])
+    latlon = np.concatenate([r.latlon for r in roads])
+    way_of = np.concatenate([np.full(len(r.node_ids), k, dtype=np.int64) for k, r in enumerate(roads)])
+    ok = np.isfinite(latlon).all(axis=1)
+    # A segment joins positions j and j + 1 of the concatenation when both belong to one way,
+    # both have locations and they are different nodes.
+    seg = np.flatnonzero((way_of[:-1] == way_of[1:]) & ok[:-1] & ok[1:] & (ids[:-1] != ids[1:]))
+    if len(seg) == 0:
+        raise MapError(f"{source}: the map has no road segments (highway ways with two located nodes)")
+    a, b = ids[seg], ids[seg + 1]
+    used_ids, first = np.unique(np.concatenate((a, b)), return_index=True)
+    pos = np.concatenate((seg, seg + 1))[first]
+    xy = projection.forward(latlon[pos, 0], latlon[pos, 1])
+    ia = np.searchsorted(used_ids, a)
+    ib = np.searchsorted(used_ids, b)
+    pairs = np.column_stack((np.minimum(ia, ib), np.maximum(ia, ib)))
+    # np.unique keeps the first occurrence, i.e. the way with the smallest OSM id.
+    pairs, keep = np.unique(pairs, axis=0, return_index=True)
+    seg_way = way_of[seg][keep]
+    contributing, edge_way = np.unique(seg_way, return_inverse=True)
+    ways = tuple(_way(roads[k]) for k in contributing)
+    return RoadGraph(
+        node_ids=used_ids.astype(np.int64),
+        xy=xy,
+        edges=pairs.astype(np.int64).reshape(-1, 2),
+        edge_way=edge_way.astype(np.int64).reshape(-1),
+        ways=ways,
+    )
+
+
+def _way(r: _RawRoad) -> Way:
+    tags = {k: v for k, v in r.tags.items() if k not in ("highway", "name")}
+    return Way(r.osm_id, r.tags["highway"], r.tags.get("name", "").strip(), tags)
+
+
+def _project_ring(ring: np.ndarray, projection: Projection) -> np.ndarray | None:
+    ring = ring[np.isfinite(ring).all(axis=1)]
+    if len(ring) < 3:
+        return None
+    return projection.forward(ring[:, 0], ring[:, 1])
+
+
+def _project_polygon(p: _RawPolygon, projection: Projection) -> shapely.Polygon | shapely.MultiPolygon | None:
+    polys: list[shapely.Polygon] = []
+    for ext, inners in p.parts:
+        e = _project_ring(ext, projection)
+        if e is None:
+            continue
+        holes = [h for h in (_project_ring(i, projection) for i in inners) if h is not None]
+        polys.append(shapely.Polygon(e, holes))
+    if not polys:
+        return None
+    geom: shapely.Geometry = polys[0] if len(polys) == 1 else shapely.MultiPolygon(polys)
+    if not geom.is_valid:
+        geom = _polygonal(shapely.make_valid(geom))
+    if geom is None or geom.is_empty:
+        return None
+    return geom
+
+
+def _polygonal(geom: shapely.Geometry) -> shapely.Polygon | shapely.MultiPolygon | None:
+    """The polygonal part of what ``make_valid`` returned (it may add stray lines or points)."""
+    if isinstance(geom, (shapely.Polygon, shapely.MultiPolygon)):
+        return geom
+    parts: Iterable[shapely.Geometry] = getattr(geom, "geoms", ())
+    polys = [g for g in parts if isinstance(g, shapely.Polygon) and not g.is_empty]
+    if not polys:
+        return None
+    return polys[0] if len(polys) == 1 else shapely.MultiPolygon(polys)
