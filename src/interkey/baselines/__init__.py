@@ -1,0 +1,3 @@
+"""The descriptor baselines of Sec. IV-B, fed the same refined points and combined imprints as
+InterKey: binary Scan Context (:mod:`.scan_context`) and BRISK (:mod:`.brisk`). Use them through
+:func:`interkey.describe.methods.get_method`."""

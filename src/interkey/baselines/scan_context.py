@@ -1,0 +1,71 @@
+"""Binary Scan Context baseline (Sec. IV-B; Kim et al., binary cells after Cho et al.).
+
+Input is the same as InterKey's: the refined intersection point and the refined combined imprint of
+:func:`interkey.describe.mitigate_site`. The polar grid has ``scan_context_rings`` equally spaced
+rings up to ``scan_context_radius_m`` and ``scan_context_sectors`` sectors (40 m, 8, 60 in the
+paper). Sector 0 starts at the site frame's +x axis and sectors run counter-clockwise: there is no
+orientation normalisation. A cell is 1 when the centre of any set pixel lies in it. Bits are
+ring-major (ring 0 innermost, then its sectors), packed big-endian: 480 bits = 60 bytes.
+
+The distance of two descriptors is the smallest Hamming distance over all column (sector) shifts:
+``D(q, d) = min_s H(q, roll_s(d))`` with ``roll_s(d)[:, j] = d[:, (j + s) mod N_s]``. The best
+shift ``s`` says that the query sees at sector j what the database keypoint has at sector j + s, so
+the query's frame is the database keypoint's frame turned by ``s * 2 pi / N_s``: that is the
+relative yaw.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..config import BaselinesConfig
+from ..describe.mitigate import Mitigation
+from ..describe.pattern import n_bytes, pack_cells, polar_cells, set_pixel_offsets
+from ..geo import SE2
+from ..types import Description, Keypoint
+
+
+def cells_per_ring(cfg: BaselinesConfig) -> np.ndarray:
+    """(rings,) int64: every ring has the same number of sectors."""
+    return np.full(cfg.scan_context_rings, cfg.scan_context_sectors, dtype=np.int64)
+
+
+def descriptor_bytes(cfg: BaselinesConfig) -> int:
+    """Packed size: ceil(rings * sectors / 8) bytes (60 by default)."""
+    return n_bytes(cells_per_ring(cfg))
+
+
+def encode(offsets: np.ndarray, cfg: BaselinesConfig) -> np.ndarray:
+    """Packed Scan Context of set-pixel ``offsets`` (N, 2), metres from the pattern centre in
+    frame S. Returns (60,) uint8 by default."""
+    cells = cells_per_ring(cfg)
+    idx = polar_cells(offsets, cfg.scan_context_radius_m, cells, 0.0)
+    return pack_cells(idx, int(cells.sum()))
+
+
+def describe_mitigated(mit: Mitigation, cfg: BaselinesConfig) -> Description:
+    """One keypoint at the refined point with yaw 0 (the site frame's axes), or the mitigation's
+    reason."""
+    if not mit.ok or mit.refined is None:
+        return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
+    offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.scan_context_radius_m)
+    kp = Keypoint(bits=encode(offsets, cfg), pose=SE2(float(mit.refined[0]), float(mit.refined[1]), 0.0))
+    return Description((kp,), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
+
+
+def shifted(query: np.ndarray, cfg: BaselinesConfig) -> np.ndarray:
+    """(N_s, nbytes) uint8: row s is ``np.roll(q, s, axis=sectors)``, so that
+    H(row s, d) = H(q, roll_s(d)) (module docstring)."""
+    rings, sectors = cfg.scan_context_rings, cfg.scan_context_sectors
+    q = np.unpackbits(np.asarray(query, dtype=np.uint8), bitorder="big")[: rings * sectors]
+    grid = q.reshape(rings, sectors)
+    rolled = np.stack([np.roll(grid, s, axis=1).ravel() for s in range(sectors)])
+    return np.packbits(rolled, axis=1, bitorder="big")
+
+
+def shift_to_yaw(shift: int, cfg: BaselinesConfig) -> float:
+    """Relative yaw (radians, wrapped to [-pi, pi)) of a best column shift."""
+    yaw = shift * 2.0 * math.pi / cfg.scan_context_sectors
+    return (yaw + math.pi) % (2.0 * math.pi) - math.pi

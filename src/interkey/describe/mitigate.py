@@ -1,0 +1,381 @@
+"""Cross-modal discrepancy mitigation (Sec. III-C1, eqs. 3-5).
+
+Both modalities hand in a :class:`~interkey.types.Site`; this step makes them comparable:
+
+1. **Branches.** The consistent region A^o is the annulus R^i <= |rho - rho_I| <= R^o around the
+   preprocessed point rho_I (``site.position``; the image centre for a map site, anywhere for a
+   LiDAR site). A branch is an 8-connected component of the road imprint inside the annulus that
+   touches its inner circle. A branch ends "before meeting another intersection": the annulus
+   pixels with three or more 8-neighbours are grown by one pixel into *junction clusters*;
+   clusters joined by pieces shorter than ``min_branch_length_m`` are one junction; a junction
+   with at least three long arms (an arm is long when it has ``min_branch_length_m`` of pixels
+   or reaches the annulus boundary) is real and removed, which cuts the branches there. Junctions
+   with fewer long arms are skeleton spurs or staircase corners where a polyline bends: they stay,
+   minus their dead-end spurs. Components shorter than ``min_branch_length_m`` are dropped. The
+   road imprint is expected 1 px wide (the map draws it so, the LiDAR side skeletonises it); a
+   thicker imprint is not cut anywhere, which is harmless.
+2. **Refined point (eq. 3).** Each branch gives a line through its start point (its pixel nearest
+   the inner circle) and its centroid (the mean of its pixel centres). The refined point is the
+   minimiser of the summed squared perpendicular distances to these lines over the disk A^i
+   (radius R^i around rho_I). When the unconstrained minimiser lies outside the disk, the exact
+   constrained minimiser on its boundary is found (the trust-region condition
+   (A + lambda I) q = g, |q| = R^i, solved for lambda >= 0 by bisection); when the lines are all
+   parallel the minimiser nearest rho_I is taken.
+3. **Refined road imprint (eq. 4).** The road imprint outside the disk is copied, the disk is
+   cleared, and a 1-px line is drawn from the refined point to every branch start point.
+4. **Refined building imprint (eq. 5).** Rays are cast from the refined point; every ray keeps
+   only the first building pixel it meets (what a sensor standing at the intersection could see).
+   Each building pixel covers an interval of ray angles (from its four corners); a ray's first
+   pixel is the one with the nearest centre among the pixels whose interval contains the ray.
+   Rays are spaced so that neighbours are at most 0.5 px apart at the reach, so no pixel is
+   missed and none is seen through a diagonal gap. Pixels beyond the reach are dropped.
+
+Every array in frame S is in metres; pixels are laid out by :func:`interkey.geo.metric_to_pixel`
+(pixel centres at integer + 0.5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ..config import DescribeConfig
+from ..geo import metric_to_pixel, pixel_centres_to_metric
+from ..types import Site
+
+REASON_EMPTY = "empty road imprint"
+REASON_FEW_BRANCHES = "fewer than two branches"
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+_RIM_PX = 1.5  # a line crossing a circle has a pixel centre within sqrt(2) px outside it
+_LINE_SHIFT = 4  # sub-pixel bits of cv2 drawing
+
+
+@dataclass(frozen=True, eq=False)
+class Branch:
+    """One intersection branch in the consistent region.
+
+    * ``start`` -- (2,) float64, metres, frame S: the branch pixel nearest the inner circle.
+    * ``centroid`` -- (2,) float64, metres, frame S: the mean of the branch's pixel centres.
+    * ``pixels`` -- (P, 2) int64 (row, col) of the branch's pixels in the imprint.
+    """
+
+    start: np.ndarray
+    centroid: np.ndarray
+    pixels: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Mitigation:
+    """The result of discrepancy mitigation of one site (eqs. 3-5).
+
+    * ``position`` -- (2,) float64, metres, frame S: the preprocessed point rho_I.
+    * ``branches`` -- the branches found (sorted by the angle of their start point about rho_I).
+    * ``refined`` -- (2,) float64, metres, frame S: rho_hat_I; ``None`` when ``reason`` is set.
+    * ``road``, ``building`` -- (M, M) bool refined imprints; ``None`` when ``reason`` is set.
+    * ``reason`` -- ``None``, or why the site gives no keypoint (:data:`REASON_EMPTY`,
+      :data:`REASON_FEW_BRANCHES`).
+    """
+
+    position: np.ndarray
+    resolution: float
+    branches: tuple[Branch, ...]
+    refined: np.ndarray | None
+    road: np.ndarray | None
+    building: np.ndarray | None
+    reason: str | None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is None
+
+    @property
+    def combined(self) -> np.ndarray:
+        """(M, M) bool: the refined combined imprint I^c = I^r OR I^b (Sec. III-C3)."""
+        if self.road is None or self.building is None:
+            raise ValueError(f"no refined imprint: {self.reason}")
+        return self.road | self.building
+
+    @property
+    def starts(self) -> np.ndarray:
+        """(B, 2) float64 branch start points, metres, frame S."""
+        return np.array([b.start for b in self.branches], dtype=float).reshape(-1, 2)
+
+    @property
+    def centroids(self) -> np.ndarray:
+        """(B, 2) float64 branch centroids, metres, frame S."""
+        return np.array([b.centroid for b in self.branches], dtype=float).reshape(-1, 2)
+
+
+def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = None) -> Mitigation:
+    """Discrepancy mitigation of one site (Sec. III-C1, eqs. 3-5).
+
+    ``reach_m`` is how far from the refined point buildings are ray cast (default R^o: nothing
+    farther is sampled by a pattern of radius R^o centred there)."""
+    position = np.asarray(site.position, dtype=float).reshape(2)
+    reach = cfg.outer_radius_m if reach_m is None else float(reach_m)
+    road = np.asarray(site.road, dtype=bool)
+    if road.ndim != 2 or road.shape[0] != road.shape[1] or road.shape != np.shape(site.building):
+        shapes = f"{road.shape} and {np.shape(site.building)}"
+        raise ValueError(f"imprints must be two equal square images, got {shapes}")
+    if not road.any():
+        return Mitigation(position, site.resolution, (), None, None, None, REASON_EMPTY)
+    branches = find_branches(
+        road,
+        position,
+        site.resolution,
+        inner_radius_m=cfg.inner_radius_m,
+        outer_radius_m=cfg.outer_radius_m,
+        min_length_m=cfg.min_branch_length_m,
+    )
+    if len(branches) < 2:
+        return Mitigation(position, site.resolution, branches, None, None, None, REASON_FEW_BRANCHES)
+    starts = np.array([b.start for b in branches])
+    centroids = np.array([b.centroid for b in branches])
+    refined = refine_point(starts, centroids, position, cfg.inner_radius_m)
+    refined_road = refine_road(road, position, site.resolution, cfg.inner_radius_m, refined, starts)
+    building = cast_rays(np.asarray(site.building, dtype=bool), refined, site.resolution, reach)
+    return Mitigation(position, site.resolution, branches, refined, refined_road, building, None)
+
+
+# ---------------------------------------------------------------------------------------------
+# Branches
+# ---------------------------------------------------------------------------------------------
+
+
+def find_branches(
+    road: np.ndarray,
+    position: np.ndarray,
+    resolution: float,
+    *,
+    inner_radius_m: float,
+    outer_radius_m: float,
+    min_length_m: float,
+) -> tuple[Branch, ...]:
+    """The branches of a road imprint around ``position`` (see the module docstring).
+
+    ``road`` (M, M) bool, 1 px wide; ``position`` (2,) metres, frame S. Lengths are measured as
+    pixel counts times the resolution (a diagonal line reads up to sqrt(2) short)."""
+    m = road.shape[0]
+    centre = metric_to_pixel(position, m, resolution)[0]  # continuous (row, col)
+    half = math.ceil(outer_radius_m / resolution) + 2
+    r0, c0 = max(int(centre[0]) - half, 0), max(int(centre[1]) - half, 0)
+    r1, c1 = min(int(centre[0]) + half + 1, m), min(int(centre[1]) + half + 1, m)
+    if r0 >= r1 or c0 >= c1:
+        return ()
+    ri, ro = inner_radius_m / resolution, outer_radius_m / resolution
+    dr = np.arange(r0, r1) + 0.5 - centre[0]
+    dc = np.arange(c0, c1) + 0.5 - centre[1]
+    d2 = dr[:, None] ** 2 + dc[None, :] ** 2  # squared pixel distances to rho_I
+    ann = road[r0:r1, c0:c1] & (d2 >= ri * ri) & (d2 <= ro * ro)
+    if not ann.any():
+        return ()
+    min_px = max(min_length_m / resolution, 1.0)
+    ann = _cut_at_junctions(ann, d2, ri, ro, min_px)
+
+    labels, n = ndimage.label(ann, _EIGHT)
+    if n == 0:
+        return ()
+    rows, cols = np.nonzero(labels)
+    lab = labels[rows, cols]
+    order = np.argsort(lab, kind="stable")
+    rows, cols, lab = rows[order], cols[order], lab[order]
+    bounds = np.searchsorted(lab, np.arange(1, n + 2))  # every label 1..n has a pixel
+    sizes = np.diff(bounds)
+    near = np.minimum.reduceat(d2[rows, cols], bounds[:-1])
+    keep = (sizes >= min_px) & (near < (ri + _RIM_PX) ** 2)
+    out = []
+    for k in np.flatnonzero(keep):
+        rr = rows[bounds[k] : bounds[k + 1]]
+        cc = cols[bounds[k] : bounds[k + 1]]
+        first = int(np.argmin(d2[rr, cc]))
+        pix = np.column_stack((rr + r0, cc + c0)).astype(np.int64)
+        metric = pixel_centres_to_metric(pix[:, 0], pix[:, 1], m, resolution)
+        out.append(Branch(start=metric[first].copy(), centroid=metric.mean(axis=0), pixels=pix))
+    out.sort(key=lambda b: math.atan2(b.start[1] - position[1], b.start[0] - position[0]))
+    return tuple(out)
+
+
+def _cut_at_junctions(ann: np.ndarray, d2: np.ndarray, ri: float, ro: float, min_px: float) -> np.ndarray:
+    """``ann`` with every real junction of the annulus removed and the dead-end spurs of the
+    other junctions trimmed (module docstring, step 1). Pixel units throughout."""
+    u8 = ann.view(np.uint8)
+    neighbours = cv2.filter2D(u8, cv2.CV_16S, _EIGHT.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
+    junction = ann & (neighbours - u8 >= 3)
+    if not junction.any():
+        return ann
+    grown = ndimage.binary_dilation(junction, _EIGHT) & ann
+    seg_lab, n_seg = ndimage.label(ann & ~grown, _EIGHT)
+    rim = ann & ((d2 < (ri + _RIM_PX) ** 2) | (d2 > (ro - _RIM_PX) ** 2))
+    seg_size = np.bincount(seg_lab.ravel(), minlength=n_seg + 1)
+    seg_rim = np.zeros(n_seg + 1, bool)
+    seg_rim[np.unique(seg_lab[rim])] = True
+    long_seg = (seg_size >= min_px) | seg_rim
+    long_seg[0] = False
+
+    # Junction clusters joined by short pieces make one junction.
+    cl_lab, _ = ndimage.label(grown, _EIGHT)
+    short = ~long_seg[seg_lab] & (seg_lab > 0)
+    jun_lab, n_jun = ndimage.label(grown | short, _EIGHT)
+    # Arms: long segments touching a junction; spurs: short segments touching one cluster only.
+    jr, jc = np.nonzero(grown)
+    pairs_j, pairs_s, pairs_c = [], [], []
+    h, w = ann.shape
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy == 0 and dx == 0:
+                continue
+            rr, cc = jr + dy, jc + dx
+            ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+            s = seg_lab[rr[ok], cc[ok]]
+            hit = s > 0
+            pairs_s.append(s[hit])
+            pairs_j.append(jun_lab[jr[ok][hit], jc[ok][hit]])
+            pairs_c.append(cl_lab[jr[ok][hit], jc[ok][hit]])
+    ps, pj, pc = np.concatenate(pairs_s), np.concatenate(pairs_j), np.concatenate(pairs_c)
+    arms = np.unique(np.column_stack((pj, ps))[long_seg[ps]], axis=0)
+    n_arms = np.bincount(arms[:, 0], minlength=n_jun + 1) if len(arms) else np.zeros(n_jun + 1, int)
+    real = n_arms >= 3
+    real[0] = False
+    seg_clusters = np.unique(np.column_stack((ps, pc)), axis=0)
+    touches = np.bincount(seg_clusters[:, 0], minlength=n_seg + 1)
+    spur = ~long_seg & (touches <= 1)
+    spur[0] = False
+    return ann & ~real[jun_lab] & ~spur[seg_lab]
+
+
+# ---------------------------------------------------------------------------------------------
+# Refined point, eq. 3
+# ---------------------------------------------------------------------------------------------
+
+
+def refine_point(starts: np.ndarray, centroids: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Eq. 3: the point of the disk |p - centre| <= radius minimising the sum of squared
+    perpendicular distances to the lines through ``starts[b]`` and ``centroids[b]``.
+
+    ``starts``, ``centroids`` (B, 2) and ``centre`` (2,) in metres (any one frame); returns (2,)
+    float64 in the same frame. With f(p) = sum_b |P_b (p - s_b)|^2, P_b = I - u_b u_b^T, and
+    q = p - centre: minimise q^T A q - 2 g^T q with A = sum P_b, g = sum P_b (s_b - centre)."""
+    starts = np.asarray(starts, dtype=float).reshape(-1, 2)
+    centroids = np.asarray(centroids, dtype=float).reshape(-1, 2)
+    centre = np.asarray(centre, dtype=float).reshape(2)
+    u = centroids - starts
+    norm = np.linalg.norm(u, axis=1, keepdims=True)
+    u = np.divide(u, norm, out=np.zeros_like(u), where=norm > 0)
+    proj = np.eye(2)[None] - u[:, :, None] * u[:, None, :]  # (B, 2, 2)
+    a = proj.sum(axis=0)
+    g = np.einsum("bij,bj->i", proj, starts - centre)
+    evals, evecs = np.linalg.eigh(a)
+    gp = evecs.T @ g
+    tol = 1e-9 * max(float(evals.max()), 1.0)
+
+    def solve(lam: float) -> np.ndarray:
+        den = evals + lam
+        # Directions of zero curvature (parallel lines) take no step: the minimiser nearest centre.
+        return np.divide(gp, den, out=np.zeros(2), where=den > tol)
+
+    q = solve(0.0)
+    if np.linalg.norm(q) > radius:
+        lo, hi = 0.0, float(np.linalg.norm(g)) / radius + 1.0
+        for _ in range(100):
+            mid = 0.5 * (lo + hi)
+            if np.linalg.norm(solve(mid)) > radius:
+                lo = mid
+            else:
+                hi = mid
+        q = solve(hi)
+    return centre + evecs @ q
+
+
+# ---------------------------------------------------------------------------------------------
+# Refined imprints, eqs. 4 and 5
+# ---------------------------------------------------------------------------------------------
+
+
+def refine_road(
+    road: np.ndarray,
+    position: np.ndarray,
+    resolution: float,
+    inner_radius_m: float,
+    refined: np.ndarray,
+    starts: np.ndarray,
+) -> np.ndarray:
+    """Eq. 4: the road imprint with the disk of radius R^i around ``position`` cleared and 1-px
+    lines drawn from ``refined`` to every branch start. (M, M) bool in, (M, M) bool out;
+    ``position``, ``refined`` (2,) and ``starts`` (B, 2) in metres, frame S."""
+    m = road.shape[0]
+    out = road.astype(np.uint8, copy=True)
+    centre = metric_to_pixel(position, m, resolution)[0]
+    rad = inner_radius_m / resolution
+    r0, r1 = max(int(centre[0] - rad) - 1, 0), min(int(centre[0] + rad) + 2, m)
+    c0, c1 = max(int(centre[1] - rad) - 1, 0), min(int(centre[1] + rad) + 2, m)
+    if r0 < r1 and c0 < c1:
+        dr = np.arange(r0, r1) + 0.5 - centre[0]
+        dc = np.arange(c0, c1) + 0.5 - centre[1]
+        disk = dr[:, None] ** 2 + dc[None, :] ** 2 < rad * rad
+        out[r0:r1, c0:c1][disk] = 0
+    p = _cv_point(refined, m, resolution)
+    for s in np.asarray(starts, dtype=float).reshape(-1, 2):
+        cv2.line(out, p, _cv_point(s, m, resolution), 1, thickness=1, lineType=cv2.LINE_8, shift=_LINE_SHIFT)
+    return out.astype(bool)
+
+
+def _cv_point(xy: np.ndarray, m: int, resolution: float) -> tuple[int, int]:
+    """A metric point of frame S as a cv2 fixed-point (x, y); cv2 puts integers at pixel centres."""
+    rc = metric_to_pixel(xy, m, resolution)[0] - 0.5
+    scale = 1 << _LINE_SHIFT
+    return round(rc[1] * scale), round(rc[0] * scale)
+
+
+def cast_rays(building: np.ndarray, origin: np.ndarray, resolution: float, reach_m: float) -> np.ndarray:
+    """Eq. 5: the building pixels first met by rays cast from ``origin`` (module docstring, step 4).
+
+    ``building`` (M, M) bool; ``origin`` (2,) metres, frame S; pixels whose centre lies farther
+    than ``reach_m`` from the origin are dropped. A pixel containing the origin neither shows nor
+    occludes anything. Returns (M, M) bool."""
+    m = building.shape[0]
+    out = np.zeros_like(building, dtype=bool)
+    o = metric_to_pixel(origin, m, resolution)[0]
+    reach = reach_m / resolution
+    r0, r1 = max(int(o[0] - reach) - 1, 0), min(int(o[0] + reach) + 2, m)
+    c0, c1 = max(int(o[1] - reach) - 1, 0), min(int(o[1] + reach) + 2, m)
+    if r0 >= r1 or c0 >= c1:
+        return out
+    rows, cols = np.nonzero(building[r0:r1, c0:c1])
+    rows, cols = rows + r0, cols + c0
+    # Pixel-unit offsets of the pixel centres, y up (counter-clockwise angles as in frame S).
+    x = cols + 0.5 - o[1]
+    y = o[0] - (rows + 0.5)
+    dist = np.hypot(x, y)
+    sel = (dist <= reach) & ((np.abs(x) > 0.5) | (np.abs(y) > 0.5))
+    rows, cols, x, y, dist = rows[sel], cols[sel], x[sel], y[sel], dist[sel]
+    if len(rows) == 0:
+        return out
+    # A multiple of 8 rays keeps quarter turns of the image exact.
+    n_rays = max(8 * math.ceil(2.0 * math.pi * max(reach, 1.0) / 0.5 / 8.0), 360)
+    step = 2.0 * math.pi / n_rays
+    theta = np.arctan2(y, x)
+    corners = np.stack(
+        [np.arctan2(y + sy, x + sx) for sx in (-0.5, 0.5) for sy in (-0.5, 0.5)], axis=1
+    )  # (P, 4)
+    rel = np.mod(corners - theta[:, None] + math.pi, 2.0 * math.pi) - math.pi
+    k_lo = np.ceil((theta + rel.min(axis=1)) / step).astype(np.int64)
+    k_hi = np.floor((theta + rel.max(axis=1)) / step).astype(np.int64)
+    # A pixel narrower than the ray spacing still gets its nearest ray.
+    thin = k_hi < k_lo
+    k_lo[thin] = k_hi[thin] = np.round(theta[thin] / step).astype(np.int64)
+    count = k_hi - k_lo + 1
+    pix = np.repeat(np.arange(len(rows)), count)
+    first = np.repeat(np.cumsum(count) - count, count)
+    ray = np.mod(np.repeat(k_lo, count) + (np.arange(len(pix)) - first), n_rays)
+    order = np.lexsort((dist[pix], ray))
+    ray_sorted = ray[order]
+    head = np.ones(len(order), bool)
+    head[1:] = ray_sorted[1:] != ray_sorted[:-1]
+    seen = np.unique(pix[order[head]])
+    out[rows[seen], cols[seen]] = True
+    return out

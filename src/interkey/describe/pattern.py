@@ -1,0 +1,129 @@
+"""Shape encoding with the area-equalised circular pattern (Sec. III-C3, eq. 7 and the descriptor
+string d = psi(I^c, rho_hat, nu_hat) that follows it).
+
+The pattern of radius R^o has N^r equally spaced rings; ring i (i = 1..N^r from inside) is split
+into N^b i cells of equal angular width. Ring i covers pi R_o^2 (2i - 1) / N_r^2, so each of its
+cells covers
+
+    a_i = pi R_o^2 (2i - 1) / (N^b N_r^2 i) = kappa (2 - 1/i),  kappa = pi R_o^2 / (N^b N_r^2)   (eq. 7)
+
+which saturates at 2 kappa instead of growing with i as Scan Context's cells do. With N^r = N^b
+= 8 there are Q = N^b N^r (N^r + 1) / 2 = 288 cells.
+
+Bits are laid out ring-major from inside out; within a ring, cells run counter-clockwise from the
+characteristic orientation. A cell is 1 when the centre of any set pixel of the combined imprint
+lies in it: radius in [(i-1) R_o/N_r, i R_o/N_r) and, with w_i = 2 pi / (N^b i) and phi measured
+counter-clockwise from the characteristic orientation, phi in [(k - 1/2) w_i, (k + 1/2) w_i) for
+``cell_alignment: centred`` (the default) or phi in [k w_i, (k+1) w_i) for ``edge``. The paper does
+not say which; with ``edge`` the characteristic branch -- and, at right-angled junctions, every
+branch -- lies exactly on a cell boundary, so its 1-px imprint falls on either side at random and
+a rotated copy of a + or T junction differs in 14-52 bits instead of 1-5 (see docs/descriptor.md).
+The bit string is packed with ``numpy.packbits`` (big-endian bit order): 36 bytes.
+
+:func:`polar_cells` is shared with the Scan Context baseline, whose layout is N rings of equal
+sector count.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..config import DescribeConfig
+from ..geo import pixel_centres_to_metric
+
+
+def interkey_cells_per_ring(rings: int, base_cells: int) -> np.ndarray:
+    """(N^r,) int64 cells of each ring, inside out: N^b i for i = 1..N^r."""
+    return base_cells * np.arange(1, rings + 1, dtype=np.int64)
+
+
+def n_bits(cells_per_ring: np.ndarray) -> int:
+    """Q, the number of cells of a layout."""
+    return int(np.sum(cells_per_ring))
+
+
+def n_bytes(cells_per_ring: np.ndarray) -> int:
+    """Bytes of the packed descriptor, ceil(Q / 8) (36 for InterKey's defaults)."""
+    return (n_bits(cells_per_ring) + 7) // 8
+
+
+def cell_areas(radius_m: float, cells_per_ring: np.ndarray) -> np.ndarray:
+    """(R,) float64 analytic area of one cell of each ring, m^2 (eq. 7 for InterKey's layout)."""
+    rings = len(cells_per_ring)
+    i = np.arange(1, rings + 1)
+    ring_area = math.pi * radius_m**2 * (2 * i - 1) / rings**2
+    return ring_area / np.asarray(cells_per_ring, dtype=float)
+
+
+def polar_cells(
+    offsets: np.ndarray,
+    radius_m: float,
+    cells_per_ring: np.ndarray,
+    orientation_rad: float,
+    *,
+    centred: bool = False,
+) -> np.ndarray:
+    """Cell index of each point of a ring-major polar layout.
+
+    ``offsets`` (N, 2) metres from the pattern centre (frame S); rings are equally spaced up to
+    ``radius_m``; angles are measured counter-clockwise from ``orientation_rad``, where the first
+    cell of each ring starts (``centred=False``) or has its middle (``centred=True``). Returns
+    (N,) int64 cell indices in [0, Q), or -1 for points at or beyond the radius."""
+    offsets = np.asarray(offsets, dtype=float).reshape(-1, 2)
+    cells = np.asarray(cells_per_ring, dtype=np.int64)
+    rings = len(cells)
+    first = np.concatenate(([0], np.cumsum(cells)[:-1]))
+    rho = np.hypot(offsets[:, 0], offsets[:, 1])
+    ring = np.floor(rho * (rings / radius_m)).astype(np.int64)
+    inside = ring < rings
+    ring_in = ring[inside]
+    phi = np.mod(np.arctan2(offsets[inside, 1], offsets[inside, 0]) - orientation_rad, 2.0 * math.pi)
+    n = cells[ring_in]
+    turns = phi * n / (2.0 * math.pi) + (0.5 if centred else 0.0)
+    cell = np.mod(np.floor(turns).astype(np.int64), n)
+    out = np.full(len(offsets), -1, dtype=np.int64)
+    out[inside] = first[ring_in] + cell
+    return out
+
+
+def pack_cells(cells: np.ndarray, q: int) -> np.ndarray:
+    """(ceil(q/8),) uint8: bit c set for every cell index c >= 0 in ``cells``, packed big-endian."""
+    bits = np.zeros(q, dtype=bool)
+    cells = np.asarray(cells)
+    bits[cells[cells >= 0]] = True
+    return np.packbits(bits, bitorder="big")
+
+
+def set_pixel_offsets(
+    image: np.ndarray, centre: np.ndarray, resolution: float, radius_m: float
+) -> np.ndarray:
+    """(N, 2) float64 metric offsets (frame S) from ``centre`` (2,) of the centres of the set
+    pixels of ``image`` (M, M) bool that lie within ``radius_m`` (the only ones a pattern of that
+    radius samples). Only the bounding square of the circle is scanned."""
+    m = image.shape[0]
+    cx, cy = float(centre[0]), float(centre[1])
+    half = m / 2.0
+    c0 = max(math.floor(half + (cx - radius_m) / resolution), 0)
+    c1 = min(math.ceil(half + (cx + radius_m) / resolution) + 1, m)
+    r0 = max(math.floor(half - (cy + radius_m) / resolution), 0)
+    r1 = min(math.ceil(half - (cy - radius_m) / resolution) + 1, m)
+    if r0 >= r1 or c0 >= c1:
+        return np.zeros((0, 2))
+    rows, cols = np.nonzero(image[r0:r1, c0:c1])
+    xy = pixel_centres_to_metric(rows + r0, cols + c0, m, resolution) - np.array([cx, cy])
+    return xy[np.einsum("ij,ij->i", xy, xy) < radius_m * radius_m]
+
+
+def encode(offsets: np.ndarray, orientation_rad: float, cfg: DescribeConfig) -> np.ndarray:
+    """The descriptor string d = psi(I^c, rho_hat, nu_hat) of Sec. III-C3: the packed InterKey
+    descriptor, (36,) uint8 by default.
+
+    ``offsets`` (N, 2) metres, frame S: the set pixels of the combined imprint relative to the
+    refined point (:func:`set_pixel_offsets`); ``orientation_rad`` is the characteristic orientation."""
+    cells = interkey_cells_per_ring(cfg.rings, cfg.base_cells)
+    idx = polar_cells(
+        offsets, cfg.outer_radius_m, cells, orientation_rad, centred=cfg.cell_alignment == "centred"
+    )
+    return pack_cells(idx, n_bits(cells))

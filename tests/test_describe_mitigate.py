@@ -1,0 +1,160 @@
+"""Discrepancy mitigation (Sec. III-C1, eqs. 3-5): branches, the refined point, refined imprints."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from interkey.config import DescribeConfig
+from interkey.describe import REASON_EMPTY, REASON_FEW_BRANCHES, describe, mitigate_site
+from interkey.describe.mitigate import cast_rays, refine_point
+from interkey.geo import metric_to_pixel, pixel_centres_to_metric
+from synthetic import SMALL_IMAGE, _polyline, small_describe_config, synthetic_site
+
+SMALL = small_describe_config()
+
+
+def _deg(*a: float) -> np.ndarray:
+    return np.radians(a)
+
+
+@pytest.mark.parametrize("angles", [(0, 90, 180, 270), (0, 90, 180), (0, 140, 240), (20, 100, 200)])
+@pytest.mark.parametrize("offset", [(4.0, 0.0), (0.0, -4.0), (2.8, 2.8), (-3.0, 2.6)])
+def test_centre_drawn_4m_off_is_refined_to_the_truth(angles, offset):
+    """A skeleton whose junction lies 4 m off the true centre, the branches' inner parts bent
+    towards it: the branch lines in the annulus still meet at the truth (paper default size)."""
+    truth = -np.array(offset)
+    site = synthetic_site(
+        _deg(*angles), junction_m=truth, position_m=(0.0, 0.0), bend_m=5.0, modality="lidar"
+    )
+    mit = mitigate_site(site, DescribeConfig())
+    assert mit.ok and len(mit.branches) == len(angles)
+    assert np.linalg.norm(mit.refined - truth) < 1.0
+    # Inside the disk the refined road imprint runs straight from the refined point along the
+    # true branches: every pixel there lies within 1 m of a true branch ray.
+    rows, cols = np.nonzero(mit.road)
+    xy = pixel_centres_to_metric(rows, cols, site.size, site.resolution)
+    xy = xy[np.linalg.norm(xy, axis=1) < DescribeConfig().inner_radius_m]
+    assert len(xy) > 20
+    u = np.column_stack((np.cos(_deg(*angles)), np.sin(_deg(*angles))))
+    rel = xy - truth
+    along = rel @ u.T
+    perp = np.abs(rel[:, :1] * u[:, 1] - rel[:, 1:] * u[:, 0])
+    perp[along < -1.0] = np.inf
+    assert perp.min(axis=1).max() < 1.0
+
+
+def test_refined_point_stays_in_the_disk():
+    """Three branch lines that meet at (8, 0), outside the disk of R^i = 5 m around the
+    preprocessed point: the refined point is the constrained optimum on the disk boundary."""
+    m, res = SMALL_IMAGE.pixels, SMALL_IMAGE.resolution
+    road = np.zeros((m, m), np.uint8)
+    meet = np.array([8.0, 0.0])
+    for a in _deg(160, 180, 200):
+        u = np.array([math.cos(a), math.sin(a)])
+        # Far intersection of the line meet + t u with the circle |p| = 5.
+        b = meet @ u
+        t = -b + math.sqrt(b * b - (meet @ meet - 25.0))
+        exit_ = meet + t * u
+        _polyline(road, np.array([[0.0, 0.0], exit_, meet + 27.0 * u]), m, res, closed=False)
+    site = synthetic_site(_deg(0), image=SMALL_IMAGE, buildings=None)
+    site = dataclasses.replace(site, road=road.astype(bool))
+    mit = mitigate_site(site, SMALL)
+    assert mit.ok and len(mit.branches) == 3
+    assert np.linalg.norm(mit.refined) == pytest.approx(SMALL.inner_radius_m, abs=1e-6)
+    assert mit.refined == pytest.approx([5.0, 0.0], abs=0.3)
+
+
+def test_refine_point_known_answers():
+    # Two perpendicular lines crossing at (1, 2).
+    p = refine_point(
+        np.array([[5.0, 2.0], [1.0, 6.0]]), np.array([[9.0, 2.0], [1.0, 9.0]]), np.zeros(2), 10.0
+    )
+    assert p == pytest.approx([1.0, 2.0])
+    # The same lines with a disk of radius 1 around the origin: the minimiser of
+    # (x - 1)^2 + (y - 2)^2 over the unit disk is (1, 2) / sqrt(5).
+    p = refine_point(np.array([[5.0, 2.0], [1.0, 6.0]]), np.array([[9.0, 2.0], [1.0, 9.0]]), np.zeros(2), 1.0)
+    assert p == pytest.approx(np.array([1.0, 2.0]) / math.sqrt(5.0), abs=1e-6)
+    # Two parallel (collinear) branches of a straight road through (0, 3): the point nearest the
+    # preprocessed point.
+    p = refine_point(
+        np.array([[5.0, 3.0], [-5.0, 3.0]]), np.array([[9.0, 3.0], [-9.0, 3.0]]), np.zeros(2), 10.0
+    )
+    assert p == pytest.approx([0.0, 3.0])
+
+
+def test_a_branch_is_cut_where_it_meets_another_junction():
+    site = synthetic_site(_deg(0, 90, 180), buildings=None)
+    road = site.road.astype(np.uint8)
+    _polyline(road, np.array([[25.0, -40.0], [25.0, 40.0]]), site.size, site.resolution, closed=False)
+    mit = mitigate_site(dataclasses.replace(site, road=road.astype(bool)), DescribeConfig())
+    east = [b for b in mit.branches if b.start[0] > 5.0]
+    assert len(mit.branches) == 3 and len(east) == 1
+    # The east branch runs from R^i = 10 m to the cross street at 25 m, not along it.
+    assert east[0].centroid == pytest.approx([17.4, 0.0], abs=0.6)
+    assert np.abs(east[0].centroid[1]) < 0.3
+
+
+def test_skeleton_spurs_neither_cut_nor_bend_a_branch():
+    site = synthetic_site(_deg(0, 90, 180), buildings=None)
+    road = site.road.astype(np.uint8)
+    for y in (15.0, 22.0, 30.0):  # 1.5 m spurs sticking out of the north branch
+        _polyline(road, np.array([[0.0, y], [1.2, y + 0.9]]), site.size, site.resolution, closed=False)
+    mit = mitigate_site(dataclasses.replace(site, road=road.astype(bool)), DescribeConfig())
+    north = [b for b in mit.branches if b.start[1] > 5.0]
+    assert len(north) == 1
+    assert north[0].centroid == pytest.approx([0.0, 25.0], abs=0.35)
+
+
+def test_fewer_than_two_branches_gives_no_keypoint_and_the_reason():
+    dead_end = synthetic_site(_deg(30), image=SMALL_IMAGE)
+    d = describe(dead_end, SMALL)
+    assert not d.ok and d.keypoints == () and d.reason == REASON_FEW_BRANCHES and d.branches == 1
+    empty = dataclasses.replace(dead_end, road=np.zeros_like(dead_end.road))
+    d = describe(empty, SMALL)
+    assert not d.ok and d.reason == REASON_EMPTY and d.branches == 0
+    # Roads only inside the discrepant disk are no branches either.
+    short = synthetic_site(_deg(0, 120, 240), image=SMALL_IMAGE, branch_length_m=4.0)
+    assert describe(short, SMALL).reason == REASON_FEW_BRANCHES
+
+
+def test_ray_casting_keeps_only_the_first_building_pixels():
+    m, res = 200, 0.2
+    b = np.zeros((m, m), np.uint8)
+    _polyline(b, np.array([[5.0, -3.0], [5.0, 3.0]]), m, res, closed=False)  # near wall, x = 5 m
+    _polyline(b, np.array([[10.0, -1.0], [10.0, 1.0]]), m, res, closed=False)  # hidden behind it
+    _polyline(b, np.array([[10.0, 8.0], [10.0, 10.0]]), m, res, closed=False)  # visible, off to the side
+    # A diagonal 8-connected outline: no ray may slip through its corner gaps.
+    _polyline(b, np.array([[-4.0, -8.0], [-8.0, -4.0]]), m, res, closed=False)
+    _polyline(b, np.array([[-9.0, -11.0], [-11.0, -9.0]]), m, res, closed=False)
+    seen = cast_rays(b.astype(bool), np.zeros(2), res, 19.0)
+
+    def count(x0, x1, y0, y1):
+        rc0 = metric_to_pixel(np.array([[x0, y1]]), m, res)[0].astype(int)
+        rc1 = metric_to_pixel(np.array([[x1, y0]]), m, res)[0].astype(int)
+        return int(seen[rc0[0] : rc1[0] + 1, rc0[1] : rc1[1] + 1].sum())
+
+    assert count(4.5, 5.5, -3.1, 3.1) >= 29  # the whole near wall (31 px) is seen
+    assert count(9.5, 10.5, -1.2, 1.2) == 0  # the wall behind it is not
+    assert count(9.5, 10.5, 7.9, 10.1) >= 9
+    assert count(-8.2, -3.8, -8.2, -3.8) >= 20
+    assert count(-11.2, -8.8, -11.2, -8.8) == 0
+    # Nothing beyond the reach.
+    far = np.zeros((m, m), bool)
+    far[5, 5] = True
+    assert not cast_rays(far, np.zeros(2), res, 10.0).any()
+
+
+def test_refined_building_imprint_is_ray_cast_from_the_refined_point():
+    """Two boxes on the same bearing: the farther one is hidden, whatever the map drew."""
+    near_box = np.array([[12.0, -3.0], [14.0, -3.0], [14.0, 3.0], [12.0, 3.0]])
+    far_box = near_box + np.array([5.0, 0.0])
+    site = synthetic_site(_deg(90, 200, 340), image=SMALL_IMAGE, buildings=[near_box, far_box])
+    mit = mitigate_site(site, SMALL)
+    assert site.building.sum() > mit.building.sum() > 0
+    cols = np.nonzero(mit.building)[1]
+    x = (cols + 0.5 - site.size / 2) * site.resolution
+    assert x.max() < 16.0  # only the near box's front face and corners
