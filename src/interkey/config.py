@@ -122,7 +122,10 @@ class LidarConfig:
         None, "ignore intersection candidates farther than this from the vehicle, metres (null: any)", min=0.0
     )
     refine_inner_m: float = _f(
-        8.0, "inner radius of the annulus whose centreline pieces refine a detection, metres", min=0.0, max=100.0
+        8.0,
+        "inner radius of the annulus whose centreline pieces refine a detection, metres",
+        min=0.0,
+        max=100.0,
     )
     refine_outer_m: float | None = _f(
         20.0,

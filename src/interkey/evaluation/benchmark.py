@@ -1,0 +1,335 @@
+"""The KITTI-on-OSM benchmark and the evaluation of single runs (Sec. IV).
+
+For each of the paper's eight sequences the real OSM map (``osm/osm_context_geojson``: 00 also
+serves 07, 05 serves 06, 09 serves 10) and the real KITTI ground-truth trajectory, placed on it
+with the KITTI georeference, drive the simulator; the LiDAR side is thus simulated, the maps and
+trajectories are real. InterKey, Scan Context and BRISK describe the SAME detected sites and are
+matched against databases built from the same map; every method is also localized (eq. 8).
+
+The library functions here compute and write; the CLI loops over sequences and shows progress.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+import subprocess
+from collections.abc import Sequence as Seq
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import config as cfgmod
+from ..config import Config
+from ..database import Database, build_database
+from ..datasets.base import Sequence
+from ..describe.methods import METHODS, get_method
+from ..errors import InterkeyError
+from ..fileio import atomic_write_text
+from ..geo import Projection
+from ..osm.graph import drivable_graph, intersection_nodes
+from ..osm.read import read_map
+from ..pipeline import QuerySite, RunResult, detect_queries, localize_frames, match_queries
+from ..progress import ProgressFn
+from ..types import MapData
+from . import metrics, plots, report
+from .evaluate import SequenceEvaluation, evaluate_run
+
+log = logging.getLogger(__name__)
+
+SEQUENCE_MAP = {
+    "00": "kitti00",
+    "02": "kitti02",
+    "05": "kitti05",
+    "06": "kitti05",
+    "07": "kitti00",
+    "08": "kitti08",
+    "09": "kitti09",
+    "10": "kitti09",
+}
+"""The paper's eight sequences and the OSM Context map that covers each."""
+
+PAPER_SEQUENCES = tuple(SEQUENCE_MAP)
+
+
+# ---------------------------------------------------------------------------------------------
+# Inputs
+# ---------------------------------------------------------------------------------------------
+
+
+def check_data_dir(data_dir: str | Path, sequences: Seq[str]) -> Path:
+    """The data folder, after checking that every file the sequences need is there."""
+    root = Path(data_dir)
+    unknown = [s for s in sequences if s not in SEQUENCE_MAP]
+    if unknown:
+        raise InterkeyError(
+            f"unknown sequence {unknown[0]!r}: the benchmark has {', '.join(PAPER_SEQUENCES)}"
+        )
+    needed = [root / "SOURCES.md"]
+    for s in sequences:
+        needed += [map_path(root, s), root / "kitti_odometry" / "poses" / f"{s}.txt"]
+        needed.append(root / "kitti_odometry" / "georef" / f"opal_gps_{s}.npz")
+    missing = [p for p in needed if not p.is_file()]
+    if missing:
+        raise InterkeyError(
+            f"{missing[0]}: benchmark data not found (expected the shared data folder with OSM maps "
+            "and KITTI poses; pass --data DIR)"
+        )
+    return root
+
+
+def map_path(data_dir: Path, sequence: str) -> Path:
+    """The GeoJSON roads file of the map covering ``sequence``."""
+    return data_dir / "osm" / "osm_context_geojson" / f"{SEQUENCE_MAP[sequence]}_roads.geojson"
+
+
+@dataclass(frozen=True)
+class MapBundle:
+    """A map with one database per method and its intersections ((K, 2) metres in G).
+
+    ``data`` is ``None`` when only a database is at hand (plots then lack the map background)."""
+
+    data: MapData | None
+    databases: dict[str, Database]
+    intersections_xy: np.ndarray
+
+    @property
+    def projection(self) -> Projection:
+        return next(iter(self.databases.values())).projection
+
+    @staticmethod
+    def from_database(db: Database) -> MapBundle:
+        """A bundle of one database; the map it was built from is read again where it still exists."""
+        data = None
+        if db.source and Path(db.source).is_file():
+            try:
+                data = read_map(db.source, projection=db.projection)
+            except InterkeyError as exc:
+                log.warning("cannot re-read the database's map for plots: %s", exc)
+        return MapBundle(data, {db.method: db}, np.asarray(db.site_xy, dtype=float).reshape(-1, 2))
+
+
+def prepare_map(
+    data: MapData, cfg: Config, methods: Seq[str] = METHODS, *, progress: ProgressFn | None = None
+) -> MapBundle:
+    """Databases of every method for ``data`` and the positions of its intersection nodes."""
+    graph = drivable_graph(data.roads, cfg.roads)
+    nodes = intersection_nodes(graph)
+    dbs = {m: build_database(data, cfg, method=m, progress=progress) for m in methods}
+    return MapBundle(data, dbs, graph.xy[nodes])
+
+
+def ground_truth_in(seq: Sequence, projection: Projection) -> np.ndarray:
+    """(N, 3) ground-truth x, y, yaw of every frame in the frame G of ``projection``."""
+    if seq.ground_truth is None or seq.georef is None:
+        raise InterkeyError(f"sequence {seq.name}: evaluation needs ground truth and a georeference")
+    return seq.georef.poses_in(projection, seq.ground_truth)
+
+
+# ---------------------------------------------------------------------------------------------
+# Running and judging
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MethodRun:
+    """One method on one sequence: the run and its evaluation."""
+
+    run: RunResult
+    evaluation: SequenceEvaluation
+
+
+def evaluate_sites(
+    seq: Sequence, sites: list[QuerySite], bundle: MapBundle, cfg: Config
+) -> dict[str, MethodRun]:
+    """Match the same detected sites with every method of ``bundle``, localize and evaluate."""
+    gt = ground_truth_in(seq, bundle.projection)
+    out: dict[str, MethodRun] = {}
+    for name, db in bundle.databases.items():
+        method = get_method(name, cfg)
+        records = match_queries(sites, db, cfg, method=method)
+        poses, source = localize_frames(records, seq.odometry, cfg)
+        run = RunResult(tuple(records), poses, source, name)
+        ev = evaluate_run(
+            records,
+            poses,
+            gt,
+            bundle.intersections_xy,
+            cfg,
+            sequence=seq.name,
+            method=name,
+            descriptor_bytes=method.nbytes,
+        )
+        out[name] = MethodRun(run, ev)
+    return out
+
+
+def benchmark_sequence(
+    seq: Sequence, bundle: MapBundle, cfg: Config, *, progress: ProgressFn | None = None
+) -> dict[str, MethodRun]:
+    """Detect the LiDAR sites of ``seq`` once, then run every method on them."""
+    sites = detect_queries(seq, cfg, progress=progress)
+    return evaluate_sites(seq, sites, bundle, cfg)
+
+
+# ---------------------------------------------------------------------------------------------
+# Report
+# ---------------------------------------------------------------------------------------------
+
+
+def summarize(
+    runs: dict[str, dict[str, MethodRun]], intersections: dict[str, int]
+) -> dict[str, object]:
+    """The content of ``results.json``: per method, per sequence and averaged (fractions)."""
+    methods = list(next(iter(runs.values())).keys()) if runs else []
+    out: dict[str, object] = {"methods": {}, "data": {}}
+    for m in methods:
+        per_seq = {s: runs[s][m].evaluation.to_dict() for s in runs}
+        avg = metrics.average_matching(per_seq)
+        avg.update(metrics.average_localization(per_seq))
+        out["methods"][m] = {"sequences": per_seq, "average": avg}  # type: ignore[index]
+    for s, by_method in runs.items():
+        ev = next(iter(by_method.values())).evaluation
+        out["data"][s] = {  # type: ignore[index]
+            "distance_km": ev.distance_km,
+            "frames": ev.frames,
+            "intersections": intersections.get(s, 0),
+        }
+    return out
+
+
+def render_tables(summary: dict[str, object], *, fmt: report.Format = "markdown", label: str) -> str:
+    """Tables III, IV and I of a summary, ours beside the published numbers."""
+    methods: dict = summary["methods"]  # type: ignore[assignment]
+    matching = {m: v["average"] for m, v in methods.items()}
+    by_seq: dict[str, dict[str, dict]] = {}
+    for m, v in methods.items():
+        for s, r in v["sequences"].items():
+            by_seq.setdefault(s, {})[m] = r
+    parts = [
+        report.table_matching(matching, near=True, label=label, fmt=fmt),
+        report.table_localization(by_seq, label=label, fmt=fmt),
+        report.table_data(summary["data"], label=label, fmt=fmt),  # type: ignore[arg-type]
+    ]
+    return "\n\n".join(parts) + "\n"
+
+
+def write_report(
+    out_dir: str | Path,
+    runs: dict[str, dict[str, MethodRun]],
+    bundles: dict[str, MapBundle],
+    intersections: dict[str, int],
+    cfg: Config,
+    *,
+    label: str,
+    extra: dict[str, object] | None = None,
+) -> dict[str, object]:
+    """Write ``results.json``, ``tables.md``, ``config.yaml`` and the plots into ``out_dir``.
+
+    ``bundles`` maps each sequence to the map it ran on (for the map plots). Returns the summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarize(runs, intersections)
+    summary["meta"] = {
+        "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "commit": _git_commit(),
+        "label": label,
+        **(extra or {}),
+    }
+    summary["config"] = cfgmod.to_dict(cfg)
+    report.write_results_json(out / "results.json", summary)
+    atomic_write_text(out / "tables.md", render_tables(summary, label=label))
+    for s, by_method in runs.items():
+        _plot_sequence(out, s, by_method, bundles[s])
+    return summary
+
+
+def _plot_sequence(out: Path, seq: str, by_method: dict[str, MethodRun], bundle: MapBundle) -> None:
+    if bundle.data is not None:
+        graph = drivable_graph(bundle.data.roads, cfgmod.RoadsConfig(preset="drive"))
+        segments = graph.xy[graph.edges]
+        buildings = [b.polygon for b in bundle.data.buildings]
+    else:
+        segments, buildings = np.zeros((0, 2, 2)), []
+    first = next(iter(by_method.values())).evaluation
+    lo = np.nanmin(first.gt_xy, axis=0) - 150.0
+    hi = np.nanmax(first.gt_xy, axis=0) + 150.0
+    keep = np.all((segments.min(axis=1) > lo) & (segments.max(axis=1) < hi), axis=1)
+    segments = segments[keep]
+    buildings = [p for p in buildings if _inside(p.bounds, lo, hi)]
+    for m, mr in by_method.items():
+        ev = mr.evaluation
+        name = m.replace("-", "_")
+        plots.plot_localization(
+            out / f"localization_{seq}_{name}.png",
+            road_segments_G=segments,
+            buildings=buildings,
+            gt_xy=ev.gt_xy,
+            est_xy=ev.est_xy,
+            errors=ev.errors,
+            title=f"{seq} · {m}: position error per frame",
+        )
+        plots.plot_matches(
+            out / f"matches_{seq}_{name}.png",
+            road_segments_G=segments,
+            gt_xy=ev.gt_xy,
+            query_xy_G=ev.query_xy,
+            match_xy_G=ev.top1_xy,
+            is_true=ev.top1_true,
+            map_xy_G=bundle.intersections_xy,
+            title=f"{seq} · {m}: Top-1 matches",
+        )
+    plots.plot_curves(
+        out / f"curves_{seq}.png",
+        recall_topn_by_method={m: mr.evaluation.recall_topn for m, mr in by_method.items()},
+        pr_by_method={m: mr.evaluation.pr for m, mr in by_method.items()},
+        title=f"{seq}: Recall@TopN and precision-recall",
+    )
+
+
+def _inside(bounds: tuple[float, float, float, float], lo: np.ndarray, hi: np.ndarray) -> bool:
+    return bounds[0] > lo[0] and bounds[1] > lo[1] and bounds[2] < hi[0] and bounds[3] < hi[1]
+
+
+def _git_commit() -> str:
+    try:
+        res = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=Path(__file__).resolve().parent,
+        )
+    except OSError:
+        return "unknown"
+    return res.stdout.strip() or "unknown"
+
+
+def load_benchmark_map(data_dir: Path, sequence: str) -> MapData:
+    """The real OSM map (roads + sibling buildings) covering a benchmark sequence."""
+    return read_map(map_path(data_dir, sequence))
+
+
+def format_seconds(s: float) -> str:
+    """``'12 min 5 s'`` style wall times for summaries."""
+    m, sec = divmod(round(s), 60)
+    return f"{m} min {sec} s" if m else f"{sec} s"
+
+
+__all__ = [
+    "PAPER_SEQUENCES",
+    "SEQUENCE_MAP",
+    "MapBundle",
+    "MethodRun",
+    "benchmark_sequence",
+    "check_data_dir",
+    "evaluate_sites",
+    "format_seconds",
+    "ground_truth_in",
+    "load_benchmark_map",
+    "prepare_map",
+    "render_tables",
+    "summarize",
+    "write_report",
+]

@@ -1,0 +1,146 @@
+"""Judge one localization run of one sequence against its ground truth (Sec. IV-B, IV-C).
+
+The run's queries and per-frame poses are compared with the ground truth moved into the
+database's frame G through the sequence's georeference. Which queries count:
+
+* ``queries`` -- every keyframe window whose site was detected AND described (it has a keypoint and
+  was matched); windows without a detection are not queries. Recall@TopN is reported over these.
+* ``queries_near`` -- the subset whose refined position (moved to G with the ground truth) lies
+  within ``evaluation.true_match_m`` of some map intersection: the queries that can be true at
+  all. Recall@TopN over them is reported as ``recall_near_top*``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import Config
+from ..geo import SE2
+from . import metrics
+
+TOP_N = 10
+
+
+@dataclass(frozen=True)
+class SequenceEvaluation:
+    """Metrics of one method on one sequence (fractions in [0, 1]).
+
+    Arrays kept for plots: ``gt_xy`` (N, 2) and ``est_xy`` (N, 2, NaN: no estimate) metres in G,
+    ``errors`` (N,) metres (NaN: none), ``query_xy`` (Q, 2) refined query positions in G (ground
+    truth), ``top1_xy`` (Q, 2) the Top-1 map intersections, ``top1_true`` (Q,), ``top1_distance``
+    (Q,) Hamming distances."""
+
+    sequence: str
+    method: str
+    frames: int
+    distance_km: float
+    descriptor_bytes: int
+    recall_topn: np.ndarray
+    recall_topn_near: np.ndarray
+    queries_near: int
+    pr: metrics.PRCurve
+    average_precision: float
+    recall_km: dict[float, float]
+    gt_xy: np.ndarray = field(repr=False)
+    est_xy: np.ndarray = field(repr=False)
+    errors: np.ndarray = field(repr=False)
+    query_xy: np.ndarray = field(repr=False)
+    top1_xy: np.ndarray = field(repr=False)
+    top1_true: np.ndarray = field(repr=False)
+    top1_distance: np.ndarray = field(repr=False)
+
+    @property
+    def queries(self) -> int:
+        return len(self.query_xy)
+
+    def to_dict(self) -> dict[str, float | int | str]:
+        """The JSON keys of ``results.json`` (fractions, not percent)."""
+        r = self.recall_topn
+        rn = self.recall_topn_near
+        return {
+            "recall_top1": _num(r[0]),
+            "recall_top5": _num(r[4]),
+            "recall_top10": _num(r[9]),
+            "recall_near_top1": _num(rn[0]),
+            "recall_near_top5": _num(rn[4]),
+            "recall_near_top10": _num(rn[9]),
+            "recall_2m": _num(self.recall_km.get(2.0, float("nan"))),
+            "recall_5m": _num(self.recall_km.get(5.0, float("nan"))),
+            "recall_10m": _num(self.recall_km.get(10.0, float("nan"))),
+            "average_precision": _num(self.average_precision),
+            "queries": self.queries,
+            "queries_near": self.queries_near,
+            "frames": self.frames,
+            "distance_km": round(self.distance_km, 3),
+            "descriptor_bytes": self.descriptor_bytes,
+        }
+
+
+def _num(v: float) -> float:
+    return float(v) if np.isfinite(v) else float("nan")
+
+
+def evaluate_run(
+    records: list,
+    poses: np.ndarray,
+    gt_G: np.ndarray,
+    map_xy: np.ndarray,
+    cfg: Config,
+    *,
+    sequence: str,
+    method: str,
+    descriptor_bytes: int,
+) -> SequenceEvaluation:
+    """Metrics of one run.
+
+    Parameters
+    ----------
+    records
+        The run's :class:`interkey.pipeline.QueryRecord` list.
+    poses
+        (N, 3) estimated x, y, yaw per frame in G (NaN: no estimate).
+    gt_G
+        (N, 3) ground-truth x, y, yaw per frame in G.
+    map_xy
+        (K, 2) positions of the database's map intersections in G (for ``queries_near``).
+    """
+    radius = cfg.evaluation.true_match_m
+    matched = [r for r in records if r.candidates and r.T_Lc_I is not None]
+    q = len(matched)
+    query_xy = np.full((q, 2), np.nan)
+    cand_xy = np.full((q, TOP_N, 2), np.nan)
+    top1_dist = np.full(q, np.nan)
+    for i, r in enumerate(matched):
+        c = gt_G[r.centre]
+        query_xy[i] = SE2(c[0], c[1], c[2]).apply(r.T_Lc_I.xy)[0]
+        for j, cand in enumerate(r.candidates[:TOP_N]):
+            cand_xy[i, j] = cand.xy
+        top1_dist[i] = r.candidates[0].distance
+    truth = metrics.query_truth(query_xy, cand_xy, radius_m=radius)
+    near = metrics.queries_near_map(query_xy, np.asarray(map_xy).reshape(-1, 2), radius_m=radius)
+    top1_true = truth[:, 0] if q else np.zeros(0, dtype=bool)
+    pr = metrics.precision_recall(top1_dist, top1_true)
+    errors = metrics.localization_errors(poses[:, :2], gt_G[:, :2])
+    steps = np.linalg.norm(np.diff(gt_G[:, :2], axis=0), axis=1)
+    return SequenceEvaluation(
+        sequence=sequence,
+        method=method,
+        frames=len(gt_G),
+        distance_km=float(steps.sum() / 1000.0),
+        descriptor_bytes=descriptor_bytes,
+        recall_topn=metrics.recall_at_top_n(truth, TOP_N),
+        recall_topn_near=metrics.recall_at_top_n(truth[near], TOP_N),
+        queries_near=int(near.sum()),
+        pr=pr,
+        average_precision=metrics.average_precision(pr),
+        recall_km=metrics.recall_at_k_m(errors, cfg.evaluation.recall_radii_m),
+        gt_xy=gt_G[:, :2],
+        est_xy=poses[:, :2],
+        errors=errors,
+        query_xy=query_xy,
+        top1_xy=cand_xy[:, 0] if q else np.zeros((0, 2)),
+        top1_true=top1_true,
+        top1_distance=top1_dist,
+    )

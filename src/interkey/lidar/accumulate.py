@@ -1,0 +1,248 @@
+"""Accumulation of the semantic road and building points of a keyframe window (Sec. III-B).
+
+Each keyframe's scan is masked by the semantic labels, range-limited, cleaned and thinned to at
+most one point per cell in its own frame L_k (:func:`keyframe_points`); the window's keyframes
+are then moved into the middle keyframe's frame L_c by the odometry and flattened to the ground
+plane (:func:`accumulate`). Consecutive windows share K - 1 of their K keyframes, so the per-
+keyframe work is cached (:class:`KeyframeCache`) and each scan is read and masked once.
+
+Choices where the paper is silent:
+
+* Range is the horizontal distance from the scan's sensor (``cfg.lidar.max_range_m``).
+* Building points lower than ``cfg.lidar.building_min_height_m`` above the scan's ground plane
+  are dropped: such points are almost always mislabelled ground (segmentation error), and they
+  would scatter over the road in the top view, where the ray casting of the building imprint
+  (Sec. III-C1) would take them for the nearest wall. Real walls keep all their points above
+  that height. The ground plane is a robust least-squares plane through the scan's road points
+  (so a sloped street is handled); a scan with too few road points keeps all its building points.
+  Road points are not height-filtered: the morphological opening of the surface removes the
+  thin traces that mislabelled wall points leave.
+* The thinning cell is half the imprint resolution, not the resolution itself: a grid of one
+  point per pixel-sized cell, rotated into another keyframe's frame, leaves about a quarter of
+  the covered pixels empty, which would punch holes into thin walls; at half the resolution the
+  loss is below 1 %.
+* The transform uses the full 3-D odometry pose ``T_Lc_Lk = T_O_Lc^-1 . T_O_Lk``, then drops z.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Config
+from ..datasets.base import Scan, Sequence
+from .keyframes import Window
+
+log = logging.getLogger(__name__)
+
+CACHE_CELL_FRACTION = 0.5
+"""Thinning cell of a keyframe's points, as a fraction of the imprint resolution."""
+
+_PLANE_MIN_POINTS = 50
+_PLANE_SAMPLE = 2000
+_GRID_MAX_CELLS = 1 << 24
+_PLANE_BANDS_M = (1.0, 0.5, 0.25, 0.25)
+_PLANE_MAX_SLOPE = 0.3
+
+
+@dataclass(frozen=True)
+class KeyframePoints:
+    """The masked points of one keyframe in its own frame L_k (metres, x forward, y left, z up).
+
+    * ``road`` -- (R, 3) float32, ``building`` -- (B, 3) float32, at most one point per thinning
+      cell (see :data:`CACHE_CELL_FRACTION`).
+    """
+
+    road: np.ndarray
+    building: np.ndarray
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """The accumulated road and building points of one window, flattened to the ground plane.
+
+    * ``road`` -- (P, 2) float32, metres, frame L_c (x forward, y left).
+    * ``building`` -- (Q, 2) float32, metres, frame L_c.
+    * ``centre`` -- frame index c of L_c.
+    * ``keyframe_xy`` -- (K, 2) float64 positions of the window's keyframes in L_c (for plots).
+    """
+
+    road: np.ndarray
+    building: np.ndarray
+    centre: int
+    keyframe_xy: np.ndarray
+
+
+def _label_mask(semantic: np.ndarray, labels: tuple[int, ...]) -> np.ndarray:
+    lut = np.zeros(1 << 16, dtype=bool)
+    lut[[int(v) & 0xFFFF for v in labels]] = True
+    return lut[semantic]
+
+
+def ground_plane(points: np.ndarray) -> np.ndarray | None:
+    """A robust ground plane ``z = a x + b y + c`` through (N, 3) ground points (metres).
+
+    Starts from the level plane at the median height and alternates least squares with keeping
+    the points within a band around the current plane that narrows from 1 m to 0.25 m, so that
+    cars, kerbs and mislabelled wall points do not tilt it. Uses up to a few thousand evenly
+    taken points. Returns (3,) float64 ``(a, b, c)``, or ``None`` when there are too few points
+    or the plane is steeper than 30 % (not a street)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) < _PLANE_MIN_POINTS:
+        return None
+    pts = pts[:: max(1, len(pts) // _PLANE_SAMPLE)]
+    A = np.column_stack((pts[:, 0], pts[:, 1], np.ones(len(pts))))
+    coef = np.array([0.0, 0.0, float(np.median(pts[:, 2]))])
+    for band in _PLANE_BANDS_M:
+        keep = np.abs(A @ coef - pts[:, 2]) < band
+        if keep.sum() < _PLANE_MIN_POINTS:
+            return None
+        coef = np.linalg.lstsq(A[keep], pts[keep, 2], rcond=None)[0]
+    if abs(coef[0]) > _PLANE_MAX_SLOPE or abs(coef[1]) > _PLANE_MAX_SLOPE:
+        return None
+    return coef
+
+
+def thin_to_cells(points: np.ndarray, cell: float) -> np.ndarray:
+    """Keep one of the (N, 3) points in every ``cell`` x ``cell`` square of the x-y plane;
+    returns (n, 3) float32, in the input order."""
+    if len(points) == 0:
+        return np.zeros((0, 3), dtype=np.float32)
+    # Per-axis 1-D arrays: reductions over a strided (N, 2) axis are several times slower.
+    ix = np.floor(points[:, 0] / cell).astype(np.int64)
+    iy = np.floor(points[:, 1] / cell).astype(np.int64)
+    ix -= ix.min()
+    iy -= iy.min()
+    span_y = int(iy.max()) + 1
+    key = ix * span_y + iy
+    n_cells = (int(ix.max()) + 1) * span_y
+    if n_cells <= _GRID_MAX_CELLS:
+        # Scatter every point's index into its cell: whichever write lands last is the cell's
+        # representative, and exactly one point per cell reads its own index back. No sorting.
+        owner = np.empty(n_cells, dtype=np.int32)
+        idx = np.arange(len(key), dtype=np.int32)
+        owner[key] = idx
+        keep = owner[key] == idx
+        return np.ascontiguousarray(points[keep], dtype=np.float32)
+    _, first = np.unique(key, return_index=True)
+    first.sort()
+    return np.ascontiguousarray(points[first], dtype=np.float32)
+
+
+def keyframe_points(scan: Scan, cfg: Config) -> KeyframePoints:
+    """Road and building points of one scan, in its own frame L_k (see the module docstring for
+    the masking, range limit, building height filter and thinning)."""
+    xyz = scan.points[:, :3]
+    semantic = (scan.labels & 0xFFFF).astype(np.int64)
+    lc = cfg.lidar
+    # NaN coordinates fail this comparison and are dropped with the far points.
+    near = (xyz[:, 0] ** 2 + xyz[:, 1] ** 2) <= lc.max_range_m**2
+    road = xyz[near & _label_mask(semantic, lc.road_labels)]
+    building = xyz[near & _label_mask(semantic, lc.building_labels)]
+    if lc.building_min_height_m is not None and len(building):
+        plane = ground_plane(road)
+        if plane is not None:
+            ground = plane[0] * building[:, 0] + plane[1] * building[:, 1] + plane[2]
+            building = building[building[:, 2] > ground + lc.building_min_height_m]
+        else:
+            log.debug("too few road points for a ground plane; keeping all building points")
+    cell = cfg.image.resolution * CACHE_CELL_FRACTION
+    return KeyframePoints(road=thin_to_cells(road, cell), building=thin_to_cells(building, cell))
+
+
+class KeyframeCache:
+    """An LRU cache of :class:`KeyframePoints` by (sequence, frame, masking settings).
+
+    Windows overlap by K - 1 keyframes, so with ``maxsize >= K`` each scan is read and masked
+    once while windows are processed in order. The cache holds a reference to each sequence it
+    has entries for, so that a sequence object's identity cannot be reused by another while an
+    entry refers to it. ``hits`` and ``misses`` count lookups.
+
+    Parameters
+    ----------
+    seq
+        Optionally bind the cache to one sequence: lookups for another then raise ``ValueError``.
+    cfg
+        Optionally size the cache for ``cfg``'s window: ``maxsize`` defaults to 2 K (else 64).
+    maxsize
+        The number of keyframes kept."""
+
+    def __init__(
+        self, seq: Sequence | None = None, cfg: Config | None = None, *, maxsize: int | None = None
+    ) -> None:
+        if maxsize is None:
+            maxsize = 2 * cfg.keyframes.window if cfg is not None else 64
+        if maxsize < 1:
+            raise ValueError("maxsize must be at least 1")
+        self.maxsize = maxsize
+        self.bound = seq
+        self.hits = 0
+        self.misses = 0
+        self._entries: OrderedDict[tuple[object, ...], tuple[Sequence, KeyframePoints]] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+    def get(self, seq: Sequence, k: int, cfg: Config) -> KeyframePoints:
+        """The points of frame ``k`` of ``seq`` (computed on a miss)."""
+        if self.bound is not None and seq is not self.bound:
+            raise ValueError(
+                f"this keyframe cache is bound to sequence {self.bound.name!r}, not {seq.name!r}"
+            )
+        lc = cfg.lidar
+        key = (
+            id(seq),
+            int(k),
+            tuple(lc.road_labels),
+            tuple(lc.building_labels),
+            lc.max_range_m,
+            lc.building_min_height_m,
+            cfg.image.resolution,
+        )
+        hit = self._entries.get(key)
+        if hit is not None:
+            self.hits += 1
+            self._entries.move_to_end(key)
+            return hit[1]
+        self.misses += 1
+        value = keyframe_points(seq.scan(int(k)), cfg)
+        self._entries[key] = (seq, value)
+        while len(self._entries) > self.maxsize:
+            self._entries.popitem(last=False)
+        return value
+
+
+def accumulate(seq: Sequence, window: Window, cfg: Config, *, cache: KeyframeCache | None = None) -> Cloud:
+    """The road and building points of a window's keyframes in the middle keyframe's frame L_c.
+
+    Each keyframe k's points are moved by ``T_Lc_Lk = T_O_Lc^-1 . T_O_Lk`` (the odometry,
+    (4, 4) float64, full 3-D), and their x, y kept. Pass a :class:`KeyframeCache` when
+    processing consecutive windows. Raises :class:`~interkey.errors.SequenceError` (from the
+    sequence) when a keyframe has no scan."""
+    if cache is None:
+        cache = KeyframeCache(maxsize=len(window.frames))
+    T_O = np.asarray(seq.odometry, dtype=np.float64)
+    T_Lc_O = np.linalg.inv(T_O[window.centre])
+    roads, buildings, origins = [], [], []
+    for k in window.frames:
+        pts = cache.get(seq, k, cfg)
+        T = T_Lc_O @ T_O[k]
+        A = T[:2, :3].astype(np.float32)
+        b = T[:2, 3].astype(np.float32)
+        roads.append(pts.road @ A.T + b)
+        buildings.append(pts.building @ A.T + b)
+        origins.append(T[:2, 3])
+    road = np.concatenate(roads) if roads else np.zeros((0, 2), np.float32)
+    building = np.concatenate(buildings) if buildings else np.zeros((0, 2), np.float32)
+    return Cloud(
+        road=road.astype(np.float32, copy=False),
+        building=building.astype(np.float32, copy=False),
+        centre=int(window.centre),
+        keyframe_xy=np.asarray(origins, dtype=np.float64).reshape(-1, 2),
+    )

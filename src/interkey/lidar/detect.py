@@ -1,0 +1,201 @@
+"""Intersection point detection on the LiDAR road imprint (Sec. III-B2).
+
+Harris corners of the one-pixel centreline are the candidates; the one nearest the vehicle (the
+origin of L_c) is the detection.
+
+A corner of the centreline is only a candidate: a bend of the road, the end of the accumulated
+road and the elbow of a spur give corner responses as well as a junction does. With
+``cfg.lidar.junction_radius_m`` set (the default), a corner is kept only when a branch point of
+the centreline (a pixel with crossing number >= 3, i.e. where three or more centreline pieces
+meet) lies within that distance: a bend or an end has no branch point, a junction always has one.
+``junction_radius_m: null`` gives the paper's plain detector.
+
+Thinning displaces the centreline's branch point of a T by about a third of the road width, and
+splits a wide or skewed crossing into two branch points joined by a short bridge, each with its
+own corner; the corner nearest the vehicle can lie 2-3 m off the crossing. So the detection is
+moved to the least-squares meeting point of the centreline branches a little away from it
+(:func:`refine_junction`, the argmin of eq. 3, Sec. III-C1, at a smaller scale), started from the mean of
+the candidate corners around the nearest one; the description stage refines it further.
+``refine_outer_m: null`` keeps the Harris corner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..config import Config
+from ..geo import SE2, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
+from ..types import Site
+from .accumulate import Cloud
+from .imprint import LidarImprints, branch_points, make_imprints, metres_to_pixels, pixels
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Everything the detector found in one window, for plots and diagnostics.
+
+    * ``imprints`` -- the images it worked on.
+    * ``corners`` -- (C, 2) float64 metres, frame L_c: every Harris corner (blob centroid).
+    * ``junctions`` -- (B, 2) float64 metres, frame L_c: branch points of the centreline.
+    * ``candidates`` -- (n,) int64 indices into ``corners`` that passed the junction test and
+      the distance limit.
+    * ``corner`` -- (2,) float64 metres, frame L_c: the candidate corner nearest the vehicle, or
+      ``None`` when there is none.
+    * ``position`` -- (2,) float64 metres, frame L_c: the detection, ``corner`` moved by
+      :func:`refine_junction` where that succeeds; ``None`` when there is no candidate.
+    """
+
+    imprints: LidarImprints
+    corners: np.ndarray
+    junctions: np.ndarray
+    candidates: np.ndarray
+    corner: np.ndarray | None
+    position: np.ndarray | None
+
+
+def harris_corners(skeleton: np.ndarray, cfg: Config) -> np.ndarray:
+    """Harris corners of an (M, M) bool centreline.
+
+    ``cv2.cornerHarris`` with a block of ``cfg.lidar.harris_block_m`` (metres -> odd pixel
+    count), Sobel aperture 3 and ``k = cfg.lidar.harris_k``; the response is thresholded at
+    ``cfg.lidar.harris_threshold`` times its maximum, and each 8-connected blob of the thresholded
+    response gives one corner at its response-weighted centroid. Returns (C, 2) float64
+    continuous (row, col) pixel coordinates (pixel centres at integer + 0.5)."""
+    if not skeleton.any():
+        return np.zeros((0, 2))
+    block = max(3, metres_to_pixels(cfg.lidar.harris_block_m, cfg.image.resolution) | 1)
+    response = cv2.cornerHarris(skeleton.astype(np.float32), block, 3, cfg.lidar.harris_k)
+    peak = float(response.max())
+    if peak <= 0.0:
+        return np.zeros((0, 2))
+    strong = (response > cfg.lidar.harris_threshold * peak).astype(np.uint8)
+    n, labels = cv2.connectedComponents(strong, connectivity=8)
+    rows, cols = pixels(strong)
+    lab = labels[rows, cols]
+    wgt = response[rows, cols].astype(np.float64)
+    total = np.bincount(lab, weights=wgt, minlength=n)[1:]
+    r = np.bincount(lab, weights=wgt * (rows + 0.5), minlength=n)[1:] / total
+    c = np.bincount(lab, weights=wgt * (cols + 0.5), minlength=n)[1:] / total
+    return np.column_stack((r, c))
+
+
+def refine_junction(skeleton: np.ndarray, point: np.ndarray, cfg: Config) -> np.ndarray | None:
+    """Move a junction candidate to the least-squares meeting point of its branches.
+
+    Thinning bends the centreline near a junction: at a T the straight road's centreline kinks
+    into the side road and meets it a few metres off the true crossing (by about a third of the
+    road width). Away from the junction the centrelines are straight again, so the branches are
+    taken as the 8-connected pieces of the centreline in the annulus ``cfg.lidar.refine_inner_m``
+    .. ``refine_outer_m`` around the candidate, each is fitted with a line (principal axis of
+    its pixels), and the point minimising the summed squared distances to the lines is returned
+    -- the argmin of eq. 3 (Sec. III-C1) on a smaller scale. ``point`` (2,) metres in the imprint's
+    frame. Returns (2,) float64 metres, or ``None`` when fewer than two non-parallel branches
+    are found or the result lies farther than ``refine_inner_m`` from ``point``."""
+    lc = cfg.lidar
+    if lc.refine_outer_m is None or lc.refine_outer_m <= lc.refine_inner_m:
+        return None
+    m, res = skeleton.shape[0], cfg.image.resolution
+    centre = metric_to_pixel(point, m, res)[0]
+    r_out = lc.refine_outer_m / res
+    r_in = lc.refine_inner_m / res
+    r0, r1 = max(0, int(centre[0] - r_out)), min(m, int(centre[0] + r_out) + 2)
+    c0, c1 = max(0, int(centre[1] - r_out)), min(m, int(centre[1] + r_out) + 2)
+    rr, cc = np.mgrid[r0:r1, c0:c1]
+    d2 = (rr + 0.5 - centre[0]) ** 2 + (cc + 0.5 - centre[1]) ** 2
+    ring = (skeleton[r0:r1, c0:c1] & (d2 >= r_in**2) & (d2 <= r_out**2)).astype(np.uint8)
+    n, labels = cv2.connectedComponents(ring, connectivity=8)
+    rows, cols = pixels(ring)
+    lab = labels[rows, cols]
+    xy = pixel_centres_to_metric(rows + r0, cols + c0, m, res)
+    # Per-branch sums of 1, x, y, xx, xy, yy give each branch's centroid and covariance.
+    sums = [np.bincount(lab, weights=w, minlength=n) for w in (None, xy[:, 0], xy[:, 1])]
+    moments = [
+        np.bincount(lab, weights=w, minlength=n) for w in (xy[:, 0] ** 2, xy[:, 0] * xy[:, 1], xy[:, 1] ** 2)
+    ]
+    A = np.zeros((2, 2))
+    b = np.zeros(2)
+    lines = 0
+    min_pixels = 0.5 * (r_out - r_in)
+    for k in range(1, n):
+        count = sums[0][k]
+        if count < min_pixels:
+            continue  # a stray piece, not a branch crossing the annulus
+        c = np.array([sums[1][k], sums[2][k]]) / count
+        sxx = moments[0][k] / count - c[0] ** 2
+        sxy = moments[1][k] / count - c[0] * c[1]
+        syy = moments[2][k] / count - c[1] ** 2
+        _, vecs = np.linalg.eigh(np.array([[sxx, sxy], [sxy, syy]]))
+        d = vecs[:, -1]
+        P = np.eye(2) - np.outer(d, d)
+        A += P
+        b += P @ c
+        lines += 1
+    if lines < 2 or np.linalg.cond(A) > 1e3:
+        return None
+    refined = np.linalg.solve(A, b)
+    if np.linalg.norm(refined - point) > lc.refine_inner_m:
+        return None
+    return refined
+
+
+def detect(imprints: LidarImprints, cfg: Config) -> Detection:
+    """Detect the intersection point nearest the vehicle on the imprints of a window."""
+    m, res = imprints.size, imprints.resolution
+    corners_rc = harris_corners(imprints.skeleton, cfg)
+    corners = pixel_to_metric(corners_rc, m, res) if len(corners_rc) else np.zeros((0, 2))
+    junc_rc = branch_points(imprints.skeleton)
+    junctions = pixel_to_metric(junc_rc + 0.5, m, res) if len(junc_rc) else np.zeros((0, 2))
+    keep = np.ones(len(corners), dtype=bool)
+    lc = cfg.lidar
+    if lc.junction_radius_m is not None:
+        if len(junctions) == 0:
+            keep[:] = False
+        else:
+            d = np.linalg.norm(corners[:, None, :] - junctions[None, :, :], axis=2).min(axis=1)
+            keep &= d <= lc.junction_radius_m
+    dist = np.linalg.norm(corners, axis=1)
+    if lc.detect_max_distance_m is not None:
+        keep &= dist <= lc.detect_max_distance_m
+    candidates = np.flatnonzero(keep).astype(np.int64)
+    position = corner = None
+    if len(candidates):
+        corner = corners[candidates[int(np.argmin(dist[candidates]))]].copy()
+        # A wide or skewed crossing thins into two branch points joined by a short bridge, each
+        # with its own corner: refine from the middle of the corners around the nearest one.
+        near = corners[candidates]
+        near = near[np.linalg.norm(near - corner, axis=1) <= 2.0 * lc.refine_inner_m]
+        refined = refine_junction(imprints.skeleton, near.mean(axis=0), cfg)
+        position = corner if refined is None else refined
+    return Detection(
+        imprints=imprints,
+        corners=corners,
+        junctions=junctions,
+        candidates=candidates,
+        corner=corner,
+        position=position,
+    )
+
+
+def site_from(detection: Detection) -> Site | None:
+    """The :class:`~interkey.types.Site` of a detection (``None`` when nothing was detected):
+    road = centreline, building = building imprint, frame S = L_c (``T_ref_S`` identity)."""
+    if detection.position is None:
+        return None
+    im = detection.imprints
+    return Site(
+        road=im.skeleton,
+        building=im.building,
+        resolution=im.resolution,
+        position=np.asarray(detection.position, dtype=np.float64),
+        T_ref_S=SE2.identity(),
+        modality="lidar",
+    )
+
+
+def detect_site(cloud: Cloud, cfg: Config) -> Site | None:
+    """Imprints, detection and site of an accumulated cloud in one call (Sec. III-B); ``None``
+    when the window shows no intersection."""
+    return site_from(detect(make_imprints(cloud, cfg), cfg))

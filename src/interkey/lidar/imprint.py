@@ -1,0 +1,356 @@
+"""Top-view road and building imprints of an accumulated cloud (Sec. III-B1, III-B3).
+
+Road: the accumulated road points are rasterised, the road surface inferred by a morphological
+closing, filling of small enclosed holes, and an opening, then thinned to a one-pixel centreline
+whose short spurs are pruned. Building: the accumulated building points rasterised as they are.
+Every imprint is M x M, centred on and aligned with L_c, laid out by
+:func:`interkey.geo.metric_to_pixel` (the only metric <-> pixel mapping).
+
+Choices where the paper is silent (see ``docs/lidar.md``):
+
+* Holes of the closed surface smaller than ``cfg.lidar.hole_area_m2`` (cars, occlusion shadows)
+  are filled before the opening: the centreline would otherwise loop around each one, and each
+  loop makes two false branch points.
+* Thinning is Guo-Hall's two-subiteration algorithm (8-connected, one pixel wide), implemented
+  with a work list in numba: skimage's ``skeletonize`` rescans the whole image once per peeled
+  layer, ~50 ms for a 750 x 750 imprint with 7 m wide roads, most of the per-keyframe budget.
+* Spurs -- centreline pieces from an end point to a branch point shorter than
+  ``cfg.lidar.spur_length_m`` (10 m) -- are pruned, repeatedly, since pruning both tines of a
+  fork leaves its stem as a new spur. Thinning sends a spur from the centreline to every bump
+  and corner of the surface outline and forks it at the square end of the accumulated road;
+  each spur makes a false branch point. Such spurs reach about half the surface width, which
+  with parking lanes is 6-8 m, so the limit is R^i: a side road seen over less than that could
+  not make a branch of the descriptor (Sec. III-C1) anyway.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numba
+import numpy as np
+
+from ..config import Config
+from ..geo import metric_to_pixel
+from .accumulate import Cloud
+
+# Neighbour offsets in cyclic order N, NE, E, SE, S, SW, W, NW (row, col).
+_RING = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))
+
+
+@dataclass(frozen=True)
+class LidarImprints:
+    """The images of one window, (M, M) bool each, frame L_c (see the module docstring).
+
+    * ``raw_road`` -- pixels holding at least one road point.
+    * ``surface`` -- the inferred road surface.
+    * ``skeleton`` -- the pruned one-pixel centreline: the road imprint I^pr_c.
+    * ``building`` -- the building imprint I^pb_c.
+    * ``resolution`` -- metres per pixel.
+    """
+
+    raw_road: np.ndarray
+    surface: np.ndarray
+    skeleton: np.ndarray
+    building: np.ndarray
+    resolution: float
+
+    @property
+    def size(self) -> int:
+        return int(self.skeleton.shape[0])
+
+
+def rasterize(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
+    """(N, 2) metric points (x, y) of an imprint's frame -> (M, M) bool, True where a pixel holds
+    a point; points outside the image are dropped."""
+    img = np.zeros(m * m, dtype=bool)
+    if len(xy) == 0:
+        return img.reshape(m, m)
+    rc = np.floor(metric_to_pixel(xy, m, resolution)).astype(np.int32).T.copy()
+    # Negative indices become huge as unsigned, so one comparison per axis bounds both sides.
+    inside = (rc[0].view(np.uint32) < m) & (rc[1].view(np.uint32) < m)
+    img[(rc[0] * m + rc[1])[inside]] = True
+    return img.reshape(m, m)
+
+
+def pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols), each (n,) int64 in raster order, of the set pixels of an (M, M) bool or
+    uint8 image. (``np.nonzero`` takes milliseconds on a sparse 750 x 750 image; OpenCV's
+    ``findNonZero`` a few microseconds.)"""
+    pts = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask)
+    if pts is None:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pts = pts.reshape(-1, 2).astype(np.int64)
+    return pts[:, 1], pts[:, 0]
+
+
+def disk(radius_px: int) -> np.ndarray:
+    """A (2r+1, 2r+1) uint8 disk structuring element."""
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+
+
+def metres_to_pixels(metres: float, resolution: float) -> int:
+    return round(metres / resolution)
+
+
+def fill_small_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
+    """(M, M) uint8 0/1 -> a copy with every hole (4-connected background region enclosed by the
+    8-connected foreground) of area below ``max_area_px`` pixels filled with 1."""
+    if max_area_px <= 0:
+        return mask
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return mask
+    # With RETR_CCOMP, contours that have a parent are hole boundaries. Their polygon runs
+    # through the centres of the bordering foreground pixels, so it slightly under-measures the
+    # hole; its area is compared with the limit as it is.
+    small = [
+        c
+        for c, h in zip(contours, hierarchy[0], strict=True)
+        if h[3] >= 0 and cv2.contourArea(c) < max_area_px
+    ]
+    out = mask.copy()
+    if small:
+        cv2.drawContours(out, small, -1, 1, thickness=cv2.FILLED)
+    return out
+
+
+def road_surface(raw_road: np.ndarray, cfg: Config) -> np.ndarray:
+    """The road surface from the raw road raster: closing, small-hole filling, opening (disk
+    radii ``cfg.lidar.closing_radius_m`` / ``opening_radius_m`` in metres). (M, M) bool."""
+    res = cfg.image.resolution
+    img = raw_road.astype(np.uint8)
+    rc = metres_to_pixels(cfg.lidar.closing_radius_m, res)
+    if rc > 0:
+        img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, disk(rc))
+    img = fill_small_holes(img, cfg.lidar.hole_area_m2 / res**2)
+    ro = metres_to_pixels(cfg.lidar.opening_radius_m, res)
+    if ro > 0:
+        img = cv2.morphologyEx(img, cv2.MORPH_OPEN, disk(ro))
+    return img.astype(bool)
+
+
+# ---------------------------------------------------------------------------------------------
+# Thinning
+# ---------------------------------------------------------------------------------------------
+
+
+def _guo_hall_table() -> np.ndarray:
+    """(2, 256) uint8: whether Guo-Hall deletes a pixel in subiteration 0 / 1, indexed by its
+    neighbourhood code (bit k set when neighbour k of N, NE, E, SE, S, SW, W, NW is set)."""
+    table = np.zeros((2, 256), dtype=np.uint8)
+    for code in range(256):
+        p2, p3, p4, p5, p6, p7, p8, p9 = ((code >> k) & 1 for k in range(8))
+        c = ((1 - p2) & (p3 | p4)) + ((1 - p4) & (p5 | p6)) + ((1 - p6) & (p7 | p8)) + ((1 - p8) & (p9 | p2))
+        n1 = (p9 | p2) + (p3 | p4) + (p5 | p6) + (p7 | p8)
+        n2 = (p2 | p3) + (p4 | p5) + (p6 | p7) + (p8 | p9)
+        if c != 1 or not 2 <= min(n1, n2) <= 3:
+            continue
+        table[0, code] = ((p6 | p7 | (1 - p9)) & p8) == 0
+        table[1, code] = ((p2 | p3 | (1 - p5)) & p4) == 0
+    return table
+
+
+_GUO_HALL = _guo_hall_table()
+
+
+@numba.njit(cache=True)
+def _guo_hall(img: np.ndarray, table: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Guo-Hall thinning in place on a (H, W) uint8 0/1 image whose border rows and columns are 0;
+    ``table`` from :func:`_guo_hall_table`.
+
+    A work list keeps the cost proportional to the foreground area rather than to (image size x
+    number of peeled layers): a pixel is examined only in the two subiterations (one of each
+    parity) after its neighbourhood last changed, since with an unchanged neighbourhood the
+    outcome cannot change either."""
+    w = img.shape[1]
+    flat = img.ravel()
+    off = np.array([-w, -w + 1, 1, w + 1, w, w - 1, -1, -w - 1])  # N NE E SE S SW W NW
+    fg = np.flatnonzero(flat)
+    n_fg = fg.size
+    cand = np.empty(n_fg, np.int64)
+    nxt = np.empty(n_fg, np.int64)
+    marked = np.empty(n_fg, np.int64)
+    changed = np.full(flat.size, -1, np.int64)  # subiteration after which the neighbourhood last changed
+    queued = np.zeros(flat.size, np.uint8)
+    n_cand = 0
+    for i in range(n_fg):
+        p = fg[i]
+        for k in range(8):
+            if flat[p + off[k]] == 0:
+                cand[n_cand] = p
+                n_cand += 1
+                break
+    it = 0
+    while n_cand > 0:
+        sub = it & 1
+        n_mark = 0
+        for ci in range(n_cand):
+            p = cand[ci]
+            code = 0
+            for k in range(8):
+                code |= flat[p + off[k]] << k
+            if table[sub, code]:
+                marked[n_mark] = p
+                n_mark += 1
+        for mi in range(n_mark):
+            flat[marked[mi]] = 0
+        n_next = 0
+        # Survivors examined only once since their last change get their other-parity turn.
+        for ci in range(n_cand):
+            p = cand[ci]
+            if flat[p] and it - changed[p] < 2 and not queued[p]:
+                queued[p] = 1
+                nxt[n_next] = p
+                n_next += 1
+        for mi in range(n_mark):
+            p = marked[mi]
+            for k in range(8):
+                q = p + off[k]
+                if flat[q]:
+                    changed[q] = it
+                    if not queued[q]:
+                        queued[q] = 1
+                        nxt[n_next] = q
+                        n_next += 1
+        for ci in range(n_next):
+            cand[ci] = nxt[ci]
+            queued[nxt[ci]] = 0
+        n_cand = n_next
+        it += 1
+
+
+def thin(mask: np.ndarray) -> np.ndarray:
+    """One-pixel-wide, 8-connected centreline of an (M, M) bool mask (Guo-Hall thinning).
+    Connected components are preserved. Returns (M, M) bool."""
+    padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = mask
+    _guo_hall(padded, _GUO_HALL)
+    return padded[1:-1, 1:-1].astype(bool)
+
+
+# ---------------------------------------------------------------------------------------------
+# Centreline topology
+# ---------------------------------------------------------------------------------------------
+
+
+def crossing_numbers(skeleton: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Crossing number of skeleton pixels: the number of 0 -> 1 transitions around their eight
+    neighbours in cyclic order. 0: isolated, 1: end point, 2: on a line, >= 3: branch point.
+    Unlike a plain neighbour count, it does not take a staircase step of an 8-connected line for
+    a branch. ``rows``, ``cols`` (n,) int; returns (n,) int64."""
+    m_rows, m_cols = skeleton.shape
+    ring = []
+    for dr, dc in _RING:
+        r, c = rows + dr, cols + dc
+        inside = (r >= 0) & (r < m_rows) & (c >= 0) & (c < m_cols)
+        ring.append(np.where(inside, skeleton[np.clip(r, 0, m_rows - 1), np.clip(c, 0, m_cols - 1)], False))
+    return sum((~ring[i] & ring[(i + 1) % 8]).astype(np.int64) for i in range(8))
+
+
+def branch_points(skeleton: np.ndarray) -> np.ndarray:
+    """(B, 2) int64 (row, col) of the skeleton pixels with a crossing number of 3 or more."""
+    rows, cols = pixels(skeleton)
+    cn = crossing_numbers(skeleton, rows, cols)
+    keep = cn >= 3
+    return np.column_stack((rows[keep], cols[keep])).astype(np.int64)
+
+
+def prune_spurs(skeleton: np.ndarray, max_length_px: float, *, max_passes: int = 4) -> np.ndarray:
+    """Remove every centreline piece that runs from an end point to a branch point (or to another
+    end point) over less than ``max_length_px`` pixels (diagonal steps count sqrt 2). The branch
+    point itself stays.
+
+    Pruning repeats (up to ``max_passes`` times) while it removes anything: when both tines of a
+    fork are pruned, the stem they hung from becomes a spur of its own. A road longer than the
+    limit is never touched. (M, M) bool in, (M, M) bool out (a copy)."""
+    sk = skeleton.copy()
+    if max_length_px <= 0:
+        return sk
+    for _ in range(max_passes):
+        if not _prune_once(sk, max_length_px):
+            break
+    return sk
+
+
+def _prune_once(sk: np.ndarray, max_length_px: float) -> bool:
+    """One pruning pass of :func:`prune_spurs`, in place; whether anything was removed."""
+    rows, cols = pixels(sk)
+    if len(rows) == 0:
+        return False
+    removed = False
+    cn = crossing_numbers(sk, rows, cols)
+    branch = np.zeros(sk.shape, dtype=bool)
+    branch[rows[cn >= 3], cols[cn >= 3]] = True
+    m_rows, m_cols = sk.shape
+    for r0, c0 in zip(rows[cn <= 1].tolist(), cols[cn <= 1].tolist(), strict=True):
+        if not sk[r0, c0]:
+            continue  # removed already, as the far end of a short isolated piece
+        path = [(r0, c0)]
+        seen = {(r0, c0)}
+        r, c = r0, c0
+        length = 0.0
+        remove = False
+        while True:
+            nbrs = []
+            hit_branch = False
+            for dr, dc in _RING:
+                q = (r + dr, c + dc)
+                if 0 <= q[0] < m_rows and 0 <= q[1] < m_cols and sk[q] and q not in seen:
+                    if branch[q]:
+                        hit_branch = True
+                        break
+                    nbrs.append(q)
+            if hit_branch or not nbrs:
+                remove = True
+                break
+            # A staircase step of an 8-connected line offers two neighbours at once: take both
+            # into the spur, go on from the one that leads further.
+            seen.update(nbrs)
+            path.extend(nbrs)
+            nxt = (
+                nbrs[int(np.argmax([_open_neighbours(sk, q, seen) for q in nbrs]))]
+                if len(nbrs) > 1
+                else nbrs[0]
+            )
+            length += math.hypot(nxt[0] - r, nxt[1] - c)
+            if length >= max_length_px:
+                break
+            r, c = nxt
+        if remove:
+            pr, pc = zip(*path, strict=True)
+            sk[list(pr), list(pc)] = False
+            removed = True
+    return removed
+
+
+def _open_neighbours(sk: np.ndarray, q: tuple[int, int], seen: set[tuple[int, int]]) -> int:
+    m_rows, m_cols = sk.shape
+    n = 0
+    for dr, dc in _RING:
+        t = (q[0] + dr, q[1] + dc)
+        if 0 <= t[0] < m_rows and 0 <= t[1] < m_cols and sk[t] and t not in seen:
+            n += 1
+    return n
+
+
+def centreline(surface: np.ndarray, cfg: Config) -> np.ndarray:
+    """The road imprint I^pr_c: the thinned surface with spurs shorter than
+    ``cfg.lidar.spur_length_m`` pruned. (M, M) bool."""
+    return prune_spurs(thin(surface), cfg.lidar.spur_length_m / cfg.image.resolution)
+
+
+def make_imprints(cloud: Cloud, cfg: Config) -> LidarImprints:
+    """All imprints of an accumulated cloud (Sec. III-B1, III-B3)."""
+    m, res = cfg.image.pixels, cfg.image.resolution
+    raw = rasterize(cloud.road, m, res)
+    surface = road_surface(raw, cfg)
+    return LidarImprints(
+        raw_road=raw,
+        surface=surface,
+        skeleton=centreline(surface, cfg),
+        building=rasterize(cloud.building, m, res),
+        resolution=res,
+    )

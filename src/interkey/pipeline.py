@@ -1,0 +1,373 @@
+"""The localization job: one orchestrator that owns the loop over keyframe windows and the output
+folder (Sec. III-B .. III-D).
+
+The work is split so that an evaluation can describe the same LiDAR sites with several methods:
+
+1. :func:`detect_queries` -- keyframes, windows, accumulation, imprints, detection (LiDAR side);
+2. :func:`match_queries` -- describe each site and retrieve candidates from a database;
+3. :func:`localize_frames` -- eq. 8 for accepted matches, odometry in between.
+
+:func:`run` chains them; :func:`write_run` writes a run folder atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import config as cfgmod
+from .config import Config
+from .database import Database, load_database
+from .datasets.base import Sequence
+from .describe.methods import DescriptorMethod, get_method
+from .errors import InputFileError
+from .fileio import atomic_dir
+from .geo import SE2, Projection
+from .lidar.accumulate import KeyframeCache, accumulate
+from .lidar.detect import detect_site
+from .lidar.keyframes import Window, select_keyframes, windows
+from .localize import Fix, georeference, track
+from .match import Candidate, Matcher
+from .progress import ProgressFn
+from .types import Site
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class QuerySite:
+    """One keyframe window and the intersection site the LiDAR side found in it.
+
+    ``site`` is ``None`` when no intersection was detected; ``reason`` then says why."""
+
+    index: int
+    window: Window
+    site: Site | None
+    reason: str | None = None
+
+    @property
+    def available(self) -> int:
+        """First frame at which the query can be made online (the window's last keyframe)."""
+        return int(self.window.frames[-1])
+
+
+@dataclass(frozen=True)
+class QueryRecord:
+    """The outcome of one query.
+
+    * ``detected`` -- (2,) metres in L_c: the detected intersection point (None: nothing found).
+    * ``T_Lc_I`` -- the query keypoint's pose (refined point + characteristic orientation) in L_c.
+    * ``candidates`` -- top-N map keypoints, best first.
+    * ``accepted`` -- the best candidate's distance is within the decision threshold tau^h.
+    * ``T_G_Lc`` -- the vehicle pose at L_c implied by the best candidate (eq. 8), or None.
+    * ``reason`` -- why there is no keypoint (detection or description failed), else None.
+    """
+
+    index: int
+    centre: int
+    available: int
+    detected: np.ndarray | None
+    T_Lc_I: SE2 | None
+    symmetric: bool
+    candidates: tuple[Candidate, ...]
+    accepted: bool
+    T_G_Lc: SE2 | None
+    reason: str | None = None
+
+    def to_json(self, projection: Projection | None = None) -> dict[str, object]:
+        """One line of ``queries.jsonl``: positions in metres, angles in radians."""
+        cands = []
+        for c in self.candidates:
+            entry: dict[str, object] = {
+                "rank": c.rank,
+                "index": int(c.index),
+                "node_id": int(c.node_id),
+                "distance": int(c.distance),
+                "x": float(c.xy[0]),
+                "y": float(c.xy[1]),
+                "yaw": float(c.pose.yaw),
+            }
+            cands.append(entry)
+        out: dict[str, object] = {
+            "query": self.index,
+            "keyframe": self.centre,
+            "available_frame": self.available,
+            "detected_L": None if self.detected is None else [float(v) for v in self.detected],
+            "refined_L": None if self.T_Lc_I is None else [self.T_Lc_I.x, self.T_Lc_I.y],
+            "yaw_L": None if self.T_Lc_I is None else self.T_Lc_I.yaw,
+            "symmetric": self.symmetric,
+            "accepted": self.accepted,
+            "reason": self.reason,
+            "pose_G": None if self.T_G_Lc is None else [self.T_G_Lc.x, self.T_G_Lc.y, self.T_G_Lc.yaw],
+            "candidates": cands,
+        }
+        return out
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything one localization run produced.
+
+    * ``poses`` -- (N, 3) float64 x, y (metres, frame G), yaw (radians) per frame; NaN: none.
+    * ``source`` -- (N,) int64 index of the query whose match produced each pose; -1: none.
+    """
+
+    queries: tuple[QueryRecord, ...]
+    poses: np.ndarray
+    source: np.ndarray
+    method: str
+
+
+# ---------------------------------------------------------------------------------------------
+# Stages
+# ---------------------------------------------------------------------------------------------
+
+
+def detect_queries(seq: Sequence, cfg: Config, *, progress: ProgressFn | None = None) -> list[QuerySite]:
+    """Keyframe windows of ``seq`` and the intersection site detected in each (Sec. III-B)."""
+    keyframes = select_keyframes(seq.odometry, cfg.keyframes)
+    wins = windows(keyframes, cfg.keyframes)
+    cache = KeyframeCache(seq, cfg)
+    out: list[QuerySite] = []
+    for i, win in enumerate(wins):
+        cloud = accumulate(seq, win, cfg, cache=cache)
+        site = detect_site(cloud, cfg)
+        out.append(QuerySite(i, win, site, None if site is not None else "no intersection detected"))
+        if progress is not None:
+            progress(i + 1, len(wins))
+    return out
+
+
+def match_queries(
+    sites: list[QuerySite], db: Database, cfg: Config, *, method: DescriptorMethod | None = None
+) -> list[QueryRecord]:
+    """Describe every detected site with the database's method and retrieve the top-N candidates."""
+    method = method or get_method(db.method, cfg)
+    matcher = Matcher(db, method)
+    records = []
+    for qs in sites:
+        records.append(_match_one(qs, method, matcher, cfg))
+    return records
+
+
+def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: Config) -> QueryRecord:
+    centre = int(qs.window.centre)
+    if qs.site is None:
+        return QueryRecord(qs.index, centre, qs.available, None, None, False, (), False, None, qs.reason)
+    detected = qs.site.T_ref_S.apply(qs.site.position)[0]
+    desc = method.describe(qs.site, symmetric_policy="smallest-angle")
+    if not desc.ok:
+        return QueryRecord(
+            qs.index, centre, qs.available, detected, None, False, (), False, None, desc.reason
+        )
+    kp = desc.keypoints[0]
+    T_Lc_I = qs.site.T_ref_S @ kp.pose
+    cands = tuple(matcher.query(kp.bits, top_n=cfg.match.top_n))
+    if not cands:
+        return QueryRecord(
+            qs.index,
+            centre,
+            qs.available,
+            detected,
+            T_Lc_I,
+            kp.symmetric,
+            (),
+            False,
+            None,
+            "no map keypoint in range",
+        )
+    best = cands[0]
+    accepted = best.distance <= cfg.match.threshold
+    return QueryRecord(
+        qs.index,
+        centre,
+        qs.available,
+        detected,
+        T_Lc_I,
+        kp.symmetric,
+        cands,
+        accepted,
+        georeference(best.pose, T_Lc_I),
+        None,
+    )
+
+
+def localize_frames(
+    records: list[QueryRecord], T_O_L: np.ndarray, cfg: Config
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame global poses from the accepted queries (eq. 8); see :func:`interkey.localize.track`.
+    Returns (N, 3) poses (NaN: none) and (N,) the index of the producing query (-1: none)."""
+    accepted = [r for r in records if r.accepted and r.T_G_Lc is not None]
+    fixes = [Fix(r.index, r.centre, r.available, r.T_G_Lc) for r in accepted]  # type: ignore[arg-type]
+    poses, src = track(fixes, T_O_L, causal=cfg.localize.causal)
+    query_of = np.array([r.index for r in accepted] + [-1], dtype=np.int64)
+    return poses, query_of[src]
+
+
+def run(seq: Sequence, db: Database, cfg: Config, *, progress: ProgressFn | None = None) -> RunResult:
+    """The whole localization of one sequence against one database."""
+    sites = detect_queries(seq, cfg, progress=progress)
+    records = match_queries(sites, db, cfg)
+    poses, source = localize_frames(records, seq.odometry, cfg)
+    return RunResult(tuple(records), poses, source, db.method)
+
+
+# ---------------------------------------------------------------------------------------------
+# Output folder
+# ---------------------------------------------------------------------------------------------
+
+RUN_FILES = ("config.yaml", "poses.txt", "trajectory.csv", "queries.jsonl", "run.json")
+
+
+def write_run(
+    out_dir: str | Path,
+    result: RunResult,
+    cfg: Config,
+    db: Database,
+    seq: Sequence,
+    *,
+    db_path: str | Path | None = None,
+) -> Path:
+    """Write a run folder atomically: ``config.yaml`` (resolved config), ``poses.txt`` (KITTI
+    format 3x4 poses in G, one line per frame, ``nan`` where no estimate), ``trajectory.csv``
+    (frame, time, x, y, lat, lon, yaw_deg, query, node_id), ``queries.jsonl`` and ``run.json``."""
+    projection = db.projection
+    with atomic_dir(out_dir) as tmp:
+        (tmp / "config.yaml").write_text(
+            yaml.safe_dump(cfgmod.to_dict(cfg), sort_keys=False), encoding="utf-8"
+        )
+        _write_kitti_poses(tmp / "poses.txt", result.poses)
+        _write_trajectory(tmp / "trajectory.csv", result, projection, seq.times)
+        with open(tmp / "queries.jsonl", "w", encoding="utf-8") as fh:
+            for rec in result.queries:
+                fh.write(json.dumps(rec.to_json()) + "\n")
+        meta = {
+            "sequence": seq.name,
+            "frames": len(seq),
+            "method": result.method,
+            "queries": len(result.queries),
+            "accepted": int(sum(r.accepted for r in result.queries)),
+            "localized_frames": int(np.isfinite(result.poses[:, 0]).sum()),
+            "projection": projection.to_dict(),
+            "database": None if db_path is None else str(Path(db_path).resolve()),
+        }
+        (tmp / "run.json").write_text(json.dumps(meta, indent=2), encoding="utf-8")
+    return Path(out_dir)
+
+
+def _write_kitti_poses(path: Path, poses: np.ndarray) -> None:
+    rows = []
+    for x, y, yaw in poses:
+        if not math.isfinite(x):
+            rows.append(" ".join(["nan"] * 12))
+            continue
+        c, s = math.cos(yaw), math.sin(yaw)
+        m = [c, -s, 0.0, x, s, c, 0.0, y, 0.0, 0.0, 1.0, 0.0]
+        rows.append(" ".join(f"{v:.9e}" for v in m))
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+
+
+def _write_trajectory(path: Path, result: RunResult, projection: Projection, times: np.ndarray) -> None:
+    ok = np.isfinite(result.poses[:, 0])
+    lat = np.full(len(ok), np.nan)
+    lon = np.full(len(ok), np.nan)
+    if ok.any():
+        lat[ok], lon[ok] = projection.inverse(result.poses[ok, :2])
+    node_of = {r.index: r.candidates[0].node_id for r in result.queries if r.accepted and r.candidates}
+    lines = ["frame,time,x,y,lat,lon,yaw_deg,query,node_id"]
+    for k in range(len(ok)):
+        if not ok[k]:
+            lines.append(f"{k},{times[k]:.3f},,,,,,,")
+            continue
+        q = int(result.source[k])
+        x, y, yaw = result.poses[k]
+        lines.append(
+            f"{k},{times[k]:.3f},{x:.3f},{y:.3f},{lat[k]:.8f},{lon[k]:.8f},{math.degrees(yaw):.3f},"
+            f"{q},{node_of.get(q, '')}"
+        )
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+@dataclass(frozen=True)
+class SavedRun:
+    """A run folder read back: the result and the database it was matched against."""
+
+    result: RunResult
+    database: Database
+    meta: dict[str, object]
+
+
+def read_run(run_dir: str | Path, *, db: str | Path | None = None) -> SavedRun:
+    """Read a folder written by :func:`write_run`; ``db`` overrides the database it names."""
+    root = Path(run_dir)
+    for name in RUN_FILES:
+        if not (root / name).is_file():
+            raise InputFileError(root / name, "missing: not a run folder written by `interkey localize`")
+    try:
+        meta = json.loads((root / "run.json").read_text(encoding="utf-8"))
+        records = [
+            _record_from_json(json.loads(line))
+            for line in (root / "queries.jsonl").read_text(encoding="utf-8").splitlines()
+            if line.strip()
+        ]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputFileError(root, f"corrupt run folder ({exc})") from exc
+    poses = _read_kitti_poses(root / "poses.txt")
+    db_file = db if db is not None else meta.get("database")
+    if not db_file:
+        raise InputFileError(root / "run.json", "names no database; pass --db")
+    database = load_database(db_file)
+    source = _read_sources(root / "trajectory.csv", len(poses))
+    result = RunResult(tuple(records), poses, source, str(meta.get("method", database.method)))
+    return SavedRun(result, database, meta)
+
+
+def _se2(v: list | None) -> SE2 | None:
+    return None if v is None else SE2(float(v[0]), float(v[1]), float(v[2]))
+
+
+def _record_from_json(d: dict) -> QueryRecord:
+    cands = tuple(
+        Candidate(
+            rank=int(c["rank"]),
+            index=int(c["index"]),
+            node_id=int(c["node_id"]),
+            distance=int(c["distance"]),
+            xy=np.array([c["x"], c["y"]], dtype=float),
+            pose=SE2(float(c["x"]), float(c["y"]), float(c["yaw"])),
+        )
+        for c in d["candidates"]
+    )
+    refined = d["refined_L"]
+    T_Lc_I = None if refined is None else SE2(float(refined[0]), float(refined[1]), float(d["yaw_L"]))
+    detected = None if d["detected_L"] is None else np.asarray(d["detected_L"], dtype=float)
+    return QueryRecord(
+        int(d["query"]), int(d["keyframe"]), int(d["available_frame"]), detected, T_Lc_I,
+        bool(d["symmetric"]), cands, bool(d["accepted"]), _se2(d["pose_G"]), d["reason"],
+    )  # fmt: skip
+
+
+def _read_sources(path: Path, n: int) -> np.ndarray:
+    """(N,) int64 producing query of every frame from ``trajectory.csv`` (-1: no estimate)."""
+    lines = path.read_text(encoding="utf-8").splitlines()[1:]
+    if len(lines) != n:
+        raise InputFileError(path, f"has {len(lines)} frames, poses.txt {n}")
+    cells = [line.split(",")[7] for line in lines]
+    return np.array([int(c) if c else -1 for c in cells], dtype=np.int64)
+
+
+def _read_kitti_poses(path: Path) -> np.ndarray:
+    """(N, 3) x, y, yaw from a poses.txt written by :func:`_write_kitti_poses` (NaN rows kept)."""
+    try:
+        m = np.loadtxt(path, ndmin=2)
+    except ValueError as exc:
+        raise InputFileError(path, f"malformed pose file ({exc})") from exc
+    if m.shape[1] != 12:
+        raise InputFileError(path, f"expected 12 numbers per line, got {m.shape[1]}")
+    return np.column_stack((m[:, 3], m[:, 7], np.arctan2(m[:, 4], m[:, 0])))
