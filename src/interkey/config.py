@@ -95,6 +95,13 @@ class LidarConfig:
         min=0.0,
         max=10.0,
     )
+    building_min_keyframes: int = _f(
+        3,
+        "a building pixel needs points from this many keyframes of the window (1: every point, "
+        "as in the paper); transient segmentation errors are seen by one keyframe only",
+        min=1,
+        max=501,
+    )
     closing_radius_m: float = _f(
         1.0, "radius of the disk closing the road surface, metres", min=0.0, max=20.0
     )
@@ -179,6 +186,13 @@ class MatchConfig:
     prior_radius_m: float | None = _f(
         None, "only map keypoints within this distance of a rough prior position (null: all)", min=0.0
     )
+    ratio: float | None = _f(
+        0.85,
+        "distinctiveness test (beyond the paper): accept only when the best distance is at most this "
+        "times the best distance to another intersection (null: the paper's threshold alone)",
+        min=0.0,
+        max=1.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -190,6 +204,17 @@ class LocalizeConfig:
         "a match georeferences frames only from the frame at which its window is complete "
         "(online behaviour); false: also the frames between the window centre and that frame",
     )
+    min_agreeing: int = _f(
+        2,
+        "consistency check (beyond the paper): an accepted match becomes a fix only when this many "
+        "recent accepted matches (itself included) imply the same map-to-odometry alignment (1: every "
+        "accepted match is a fix, as in the paper)",
+        min=1,
+        max=100,
+    )
+    agree_m: float = _f(5.0, "two alignments agree when they place the vehicle this close, metres", min=0.0)
+    agree_deg: float = _f(5.0, "... and their headings differ by at most this, degrees", min=0.0, max=180.0)
+    memory: int = _f(10, "how many recent accepted matches a new one is checked against", min=1, max=10000)
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,44 @@ def georeference(T_G_Y: SE2, T_Lc_I: SE2) -> SE2:
     return T_G_Y @ T_Lc_I.inverse()
 
 
+def consistent_fixes(
+    matches: Sequence[Fix],
+    T_O_L: np.ndarray,
+    *,
+    min_agreeing: int,
+    agree_m: float,
+    agree_rad: float,
+    memory: int,
+) -> list[Fix]:
+    """The accepted matches that become fixes: those that at least ``min_agreeing`` of the last
+    ``memory`` accepted matches (itself included) agree with. This consistency check goes beyond
+    the paper, where every accepted match is a fix (``min_agreeing = 1``).
+
+    Every match i implies an alignment of the odometry frame O with G, ``T_G_O = T_G_Lc ·
+    T_O_Lc⁻¹``. True matches imply nearly the same alignment (odometry drifts slowly), false ones
+    a random one. Match j agrees with a newer match i when j's alignment places the vehicle at
+    i's centre frame within ``agree_m`` metres and ``agree_rad`` of i's own estimate. Matches are
+    taken in the order they become available, so the decision is causal.
+    """
+    T_O_L = np.asarray(T_O_L, dtype=float)
+    ordered = sorted(matches, key=lambda f: (f.available, f.centre))
+    out: list[Fix] = []
+    for i, fi in enumerate(ordered):
+        support = 1
+        for fj in ordered[max(0, i - memory) : i]:
+            rel = SE2.from_matrix(np.linalg.inv(T_O_L[fj.centre]) @ T_O_L[fi.centre])
+            predicted = fj.T_G_Lc @ rel
+            d_yaw = abs((predicted.yaw - fi.T_G_Lc.yaw + np.pi) % (2 * np.pi) - np.pi)
+            if (
+                np.hypot(predicted.x - fi.T_G_Lc.x, predicted.y - fi.T_G_Lc.y) <= agree_m
+                and d_yaw <= agree_rad
+            ):
+                support += 1
+        if support >= min_agreeing:
+            out.append(fi)
+    return out
+
+
 def track(fixes: Sequence[Fix], T_O_L: np.ndarray, *, causal: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Global pose of every frame from the accepted fixes and the odometry (eq. 8).
 

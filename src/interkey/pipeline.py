@@ -32,7 +32,7 @@ from .geo import SE2, Projection
 from .lidar.accumulate import KeyframeCache, accumulate
 from .lidar.detect import detect_site
 from .lidar.keyframes import Window, select_keyframes, windows
-from .localize import Fix, georeference, track
+from .localize import Fix, consistent_fixes, georeference, track
 from .match import Candidate, Matcher
 from .progress import ProgressFn
 from .types import Site
@@ -183,7 +183,7 @@ def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: C
             "no map keypoint in range",
         )
     best = cands[0]
-    accepted = best.distance <= cfg.match.threshold
+    accepted = best.distance <= cfg.match.threshold and distinctive(cands, cfg.match.ratio)
     return QueryRecord(
         qs.index,
         centre,
@@ -198,15 +198,36 @@ def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: C
     )
 
 
+def distinctive(cands: tuple[Candidate, ...], ratio: float | None) -> bool:
+    """The distinctiveness test (beyond the paper): the best distance is at most ``ratio`` times
+    the best distance to ANOTHER intersection among the candidates (a symmetric intersection's
+    other orientations do not count). True when ``ratio`` is None or no other intersection was
+    retrieved."""
+    if ratio is None:
+        return True
+    others = [c.distance for c in cands[1:] if c.node_id != cands[0].node_id]
+    return not others or cands[0].distance <= ratio * min(others)
+
+
 def localize_frames(
     records: list[QueryRecord], T_O_L: np.ndarray, cfg: Config
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame global poses from the accepted queries (eq. 8); see :func:`interkey.localize.track`.
     Returns (N, 3) poses (NaN: none) and (N,) the index of the producing query (-1: none)."""
-    accepted = [r for r in records if r.accepted and r.T_G_Lc is not None]
-    fixes = [Fix(r.index, r.centre, r.available, r.T_G_Lc) for r in accepted]  # type: ignore[arg-type]
-    poses, src = track(fixes, T_O_L, causal=cfg.localize.causal)
-    query_of = np.array([r.index for r in accepted] + [-1], dtype=np.int64)
+    lc = cfg.localize
+    accepted = [
+        Fix(r.index, r.centre, r.available, r.T_G_Lc) for r in records if r.accepted and r.T_G_Lc is not None
+    ]
+    fixes = consistent_fixes(
+        accepted,
+        T_O_L,
+        min_agreeing=lc.min_agreeing,
+        agree_m=lc.agree_m,
+        agree_rad=math.radians(lc.agree_deg),
+        memory=lc.memory,
+    )
+    poses, src = track(fixes, T_O_L, causal=lc.causal)
+    query_of = np.array([f.query for f in fixes] + [-1], dtype=np.int64)
     return poses, query_of[src]
 
 

@@ -51,7 +51,7 @@ def localize(
     seq = open_sequence(sequence, labels, odometry)
     with progress_bar("localizing") as progress:
         result = run(seq, database, cfg, progress=progress)
-    write_run(out, result, cfg, database, seq)
+    write_run(out, result, cfg, database, seq, db_path=db)
     accepted = sum(r.accepted for r in result.queries)
     localized = int((result.source >= 0).sum())
     console.print(f"run written to {out}")

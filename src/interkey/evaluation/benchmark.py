@@ -178,9 +178,7 @@ def benchmark_sequence(
 # ---------------------------------------------------------------------------------------------
 
 
-def summarize(
-    runs: dict[str, dict[str, MethodRun]], intersections: dict[str, int]
-) -> dict[str, object]:
+def summarize(runs: dict[str, dict[str, MethodRun]], intersections: dict[str, int]) -> dict[str, object]:
     """The content of ``results.json``: per method, per sequence and averaged (fractions)."""
     methods = list(next(iter(runs.values())).keys()) if runs else []
     out: dict[str, object] = {"methods": {}, "data": {}}
@@ -201,7 +199,8 @@ def summarize(
 
 def render_tables(summary: dict[str, object], *, fmt: report.Format = "markdown", label: str) -> str:
     """Tables III, IV and I of a summary, ours beside the published numbers."""
-    methods: dict = summary["methods"]  # type: ignore[assignment]
+    # The paper's tables key methods in snake case ("scan_context"); the CLI's names are kebab.
+    methods: dict = {m.replace("-", "_"): v for m, v in summary["methods"].items()}  # type: ignore[attr-defined]
     matching = {m: v["average"] for m, v in methods.items()}
     by_seq: dict[str, dict[str, dict]] = {}
     for m, v in methods.items():

@@ -68,12 +68,15 @@ class Cloud:
     * ``building`` -- (Q, 2) float32, metres, frame L_c.
     * ``centre`` -- frame index c of L_c.
     * ``keyframe_xy`` -- (K, 2) float64 positions of the window's keyframes in L_c (for plots).
+    * ``building_source`` -- (Q,) int16 position in the window of the keyframe each building
+      point came from (for the persistence filter of the building imprint); ``None``: unknown.
     """
 
     road: np.ndarray
     building: np.ndarray
     centre: int
     keyframe_xy: np.ndarray
+    building_source: np.ndarray | None = None
 
 
 def _label_mask(semantic: np.ndarray, labels: tuple[int, ...]) -> np.ndarray:
@@ -240,9 +243,11 @@ def accumulate(seq: Sequence, window: Window, cfg: Config, *, cache: KeyframeCac
         origins.append(T[:2, 3])
     road = np.concatenate(roads) if roads else np.zeros((0, 2), np.float32)
     building = np.concatenate(buildings) if buildings else np.zeros((0, 2), np.float32)
+    source = np.repeat(np.arange(len(buildings), dtype=np.int16), [len(b) for b in buildings])
     return Cloud(
         road=road.astype(np.float32, copy=False),
         building=building.astype(np.float32, copy=False),
         centre=int(window.centre),
         keyframe_xy=np.asarray(origins, dtype=np.float64).reshape(-1, 2),
+        building_source=source,
     )

@@ -351,6 +351,28 @@ def make_imprints(cloud: Cloud, cfg: Config) -> LidarImprints:
         raw_road=raw,
         surface=surface,
         skeleton=centreline(surface, cfg),
-        building=rasterize(cloud.building, m, res),
+        building=persistent_pixels(
+            cloud.building, cloud.building_source, m, res, cfg.lidar.building_min_keyframes
+        ),
         resolution=res,
     )
+
+
+def persistent_pixels(
+    xy: np.ndarray, source: np.ndarray | None, m: int, resolution: float, min_keyframes: int
+) -> np.ndarray:
+    """(M, M) bool: pixels holding points of at least ``min_keyframes`` different keyframes.
+
+    ``xy`` (N, 2) metres in the imprint's frame, ``source`` (N,) the keyframe of each point.
+    A segmentation network's errors (a tree crown or a parked car called "building") come and go
+    from scan to scan, while a wall is labelled building from every keyframe that sees it; so a
+    building pixel seen by one keyframe only is most likely such an error. This filter goes
+    beyond the paper, which projects every building point; ``min_keyframes = 1`` restores that."""
+    if min_keyframes <= 1 or source is None or len(xy) == 0:
+        return rasterize(xy, m, resolution)
+    rc = np.floor(metric_to_pixel(xy, m, resolution)).astype(np.int64)
+    inside = (rc[:, 0] >= 0) & (rc[:, 0] < m) & (rc[:, 1] >= 0) & (rc[:, 1] < m)
+    idx = (rc[inside, 0] * m + rc[inside, 1]) * (int(source.max()) + 1) + source[inside]
+    pixel = np.unique(idx) // (int(source.max()) + 1)
+    counts = np.bincount(pixel, minlength=m * m)
+    return (counts >= min_keyframes).reshape(m, m)
