@@ -88,7 +88,9 @@ def test_evaluate_retrieves_most_intersections_at_top1(localized: Path, drive: d
 
 def test_bad_input_leaves_nothing_behind(drive: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "run"
-    assert run_cli(["localize", "--db", tmp_path / "missing.db", "--sequence", drive["seq"], "--out", out]) == 2
+    assert (
+        run_cli(["localize", "--db", tmp_path / "missing.db", "--sequence", drive["seq"], "--out", out]) == 2
+    )
     assert not out.exists()
     # A truncated scan in the middle of the sequence: the run fails with exit 2, writes nothing.
     broken = tmp_path / "seq"

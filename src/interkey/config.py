@@ -239,9 +239,14 @@ class SimConfig:
         0.05, "world buildings absent from OSM, as a share of OSM's", min=0.0, max=1.0
     )
     tree_spacing_m: float = _f(15.0, "mean spacing of street trees, metres (0: none)", min=0.0, max=1000.0)
-    parked_car_share: float = _f(0.4, "share of the parking lanes' length occupied by parked cars", min=0.0, max=1.0)
+    parked_car_share: float = _f(
+        0.4, "share of the parking lanes' length occupied by parked cars", min=0.0, max=1.0
+    )
     label_error_rate: float = _f(
-        0.06, "share of points whose label the segmentation model corrupts (RangeNet++-like patches)", min=0.0, max=1.0
+        0.06,
+        "share of points whose label the segmentation model corrupts (RangeNet++-like patches)",
+        min=0.0,
+        max=1.0,
     )
     odometry_drift: float = _f(
         0.01, "odometry translation drift, fraction of distance travelled", min=0.0, max=1.0
@@ -250,20 +255,47 @@ class SimConfig:
         0.05, "heading random walk, degrees per sqrt(metre)", min=0.0, max=10.0
     )
     sensor_height_m: float = _f(1.73, "height of the LiDAR above the road surface, metres", min=0.1, max=10.0)
-    min_range_m: float = _f(2.0, "returns closer than this (the ego vehicle) are dropped, metres", min=0.0, max=50.0)
-    sidewalk_width_m: float = _f(2.0, "mean sidewalk width beside residential-class streets, metres (+-30 %)", min=0.0, max=20.0)
-    parking_strip_share: float = _f(0.35, "share of residential/tertiary streets with 2 m kerbside parking lanes", min=0.0, max=1.0)
+    min_range_m: float = _f(
+        2.0, "returns closer than this (the ego vehicle) are dropped, metres", min=0.0, max=50.0
+    )
+    sidewalk_width_m: float = _f(
+        2.0, "mean sidewalk width beside residential-class streets, metres (+-30 %)", min=0.0, max=20.0
+    )
+    parking_strip_share: float = _f(
+        0.35, "share of residential/tertiary streets with 2 m kerbside parking lanes", min=0.0, max=1.0
+    )
     street_tree_share: float = _f(0.5, "share of drivable streets lined with trees", min=0.0, max=1.0)
-    garden_tree_density_per_ha: float = _f(80.0, "trees per hectare in gardens and blocks", min=0.0, max=2000.0)
-    park_tree_density_per_ha: float = _f(40.0, "trees per hectare in parks (forests: ten times more)", min=0.0, max=2000.0)
-    bush_density_per_ha: float = _f(100.0, "bushes per hectare in gardens and blocks (8x in front gardens)", min=0.0, max=5000.0)
-    hedge_share: float = _f(0.55, "share of the property line along sidewalks that is hedge", min=0.0, max=1.0)
-    fence_share: float = _f(0.25, "share of the property line that is a (see-through) fence", min=0.0, max=1.0)
+    garden_tree_density_per_ha: float = _f(
+        80.0, "trees per hectare in gardens and blocks", min=0.0, max=2000.0
+    )
+    park_tree_density_per_ha: float = _f(
+        40.0, "trees per hectare in parks (forests: ten times more)", min=0.0, max=2000.0
+    )
+    bush_density_per_ha: float = _f(
+        100.0, "bushes per hectare in gardens and blocks (8x in front gardens)", min=0.0, max=5000.0
+    )
+    hedge_share: float = _f(
+        0.55, "share of the property line along sidewalks that is hedge", min=0.0, max=1.0
+    )
+    fence_share: float = _f(
+        0.25, "share of the property line that is a (see-through) fence", min=0.0, max=1.0
+    )
     wall_share: float = _f(0.1, "share of the property line that is a low wall", min=0.0, max=1.0)
-    pole_spacing_m: float = _f(35.0, "mean spacing of street lamps along sidewalks, metres (0: none)", min=0.0, max=10000.0)
-    crown_extinction_per_m: float = _f(1.0, "how opaque tree crowns are: beam extinction per metre of crown", min=0.0, max=100.0)
-    lane_offset_m: float = _f(1.75, "random routes: drive this far right of the centreline (at most a quarter of the width), metres", min=0.0, max=10.0)
-    speed_min_mps: float = _f(8.0, "random routes: cruising speed on residential streets, m/s", min=0.5, max=60.0)
+    pole_spacing_m: float = _f(
+        35.0, "mean spacing of street lamps along sidewalks, metres (0: none)", min=0.0, max=10000.0
+    )
+    crown_extinction_per_m: float = _f(
+        1.0, "how opaque tree crowns are: beam extinction per metre of crown", min=0.0, max=100.0
+    )
+    lane_offset_m: float = _f(
+        1.75,
+        "random routes: drive this far right of the centreline (at most a quarter of the width), metres",
+        min=0.0,
+        max=10.0,
+    )
+    speed_min_mps: float = _f(
+        8.0, "random routes: cruising speed on residential streets, m/s", min=0.5, max=60.0
+    )
     speed_max_mps: float = _f(13.0, "random routes: cruising speed on main roads, m/s", min=0.5, max=60.0)
 
 

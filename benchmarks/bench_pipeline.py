@@ -1,0 +1,109 @@
+"""Per-keyframe time of the whole localizer, stage by stage, on one core.
+
+A drive through the embedded town is simulated first (not timed) and its keyframe scans held in
+memory, so the numbers are those of a system that receives scans from a sensor: for each window,
+accumulate (one new keyframe enters the cache, as in steady state), imprint (rasterise, close /
+open, thin, prune), detect, describe, query (top-10 against the town's database).
+
+    python -m benchmarks.bench_pipeline [--length 1500] [--seed 0]
+
+Prints the median and the 90th percentile of each stage and of their sum, and the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+import numpy as np
+
+from interkey.config import Config
+from interkey.database import build_database
+from interkey.datasets.base import Scan
+from interkey.datasets.sim import SimulatedSequence
+from interkey.describe.methods import get_method
+from interkey.lidar.accumulate import KeyframeCache, accumulate
+from interkey.lidar.detect import detect, site_from
+from interkey.lidar.imprint import make_imprints
+from interkey.lidar.keyframes import select_keyframes, windows
+from interkey.match import Matcher
+from interkey.osm.read import read_map
+from interkey.sim.town import write_town
+
+
+class _Recorded:
+    """A sequence whose keyframe scans were simulated beforehand and are served from memory."""
+
+    def __init__(self, seq: SimulatedSequence, frames: np.ndarray) -> None:
+        self.name = seq.name
+        self._seq = seq
+        self._scans: dict[int, Scan] = {int(k): seq.scan(int(k)) for k in frames}
+
+    def __len__(self) -> int:
+        return len(self._seq)
+
+    odometry = property(lambda self: self._seq.odometry)
+    ground_truth = property(lambda self: self._seq.ground_truth)
+    georef = property(lambda self: self._seq.georef)
+    times = property(lambda self: self._seq.times)
+
+    def scan(self, k: int) -> Scan:
+        return self._scans[int(k)]
+
+
+def _timed(fn: Callable[[], object], into: list[float]) -> object:
+    t = time.perf_counter()
+    out = fn()
+    into.append((time.perf_counter() - t) * 1000.0)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--length", type=float, default=1500.0, help="drive length, metres")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import cv2
+
+    cv2.setNumThreads(1)
+    cfg = Config()
+    with TemporaryDirectory() as tmp:
+        data = read_map(write_town(Path(tmp) / "town.osm", seed=args.seed))
+    db = build_database(data, cfg)
+    method = get_method("interkey", cfg)
+    matcher = Matcher(db, method)
+    sim = SimulatedSequence.random(data, args.length, cfg.sim)
+    keyframes = select_keyframes(sim.odometry, cfg.keyframes)
+    seq = _Recorded(sim, keyframes)
+    cache = KeyframeCache(seq, cfg)
+    stages: dict[str, list[float]] = {k: [] for k in ("accumulate", "imprint", "detect", "describe", "query")}
+    totals = []
+    for win in windows(keyframes, cfg.keyframes):
+        before = {k: len(v) for k, v in stages.items()}
+        cloud = _timed(lambda w=win: accumulate(seq, w, cfg, cache=cache), stages["accumulate"])
+        imprints = _timed(lambda c=cloud: make_imprints(c, cfg), stages["imprint"])
+        site = site_from(_timed(lambda i=imprints: detect(i, cfg), stages["detect"]))
+        if site is not None:
+            desc = _timed(
+                lambda s=site: method.describe(s, symmetric_policy="smallest-angle"), stages["describe"]
+            )
+            if desc.ok:
+                _timed(lambda d=desc: matcher.query(d.keypoints[0].bits, top_n=10), stages["query"])
+        totals.append(sum(v[-1] for k, v in stages.items() if len(v) > before[k]))
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one thread used")
+    print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")
+    print(f"{'stage':<12}{'median ms':>11}{'p90 ms':>9}{'n':>6}")
+    for k, v in stages.items():
+        if v:
+            print(f"{k:<12}{np.median(v):>11.1f}{np.percentile(v, 90):>9.1f}{len(v):>6}")
+    print(f"{'total':<12}{np.median(totals):>11.1f}{np.percentile(totals, 90):>9.1f}{len(totals):>6}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,521 @@
+"""A Velodyne HDL-64E-like spinning LiDAR cast into a :class:`~interkey.sim.world.World`, and a
+RangeNet++-like segmentation-error model.
+
+Sensor (:class:`LidarModel`): 64 beams, the upper 32 evenly from +2.0 deg to -8.33 deg and the
+lower 32 from -8.87 deg to -24.9 deg (the HDL-64E's two laser blocks), spinning at the azimuth
+resolution of ``cfg.azimuth_resolution_deg`` (0.2 deg: 1800 columns, 115 200 rays), mounted
+``cfg.sensor_height_m`` above the road surface. Each beam stops at the first thing it meets
+(ground, wall, roof, trunk, crown, car, fence, pole): the ray caster marches every azimuth column
+through the world's raster cell by cell (an Amanatides-Woo DDA) and tests all still-flying beams
+of the column against the cell's ground height and its two obstacle intervals, exactly, in one
+pass. Porous materials (crowns, hedges, mesh fences) stop a beam after an exponentially
+distributed optical depth, so shadows behind trees are dense but not empty. Beams that meet
+nothing within ``cfg.max_range_m`` (sky), or hit water, return no point. Range noise is Gaussian
+(``cfg.range_noise_m``) along the beam; remission is a per-class mean with noise.
+
+Output order: the range image row-major, rows from the top beam (+2 deg) down, columns by
+azimuth counter-clockwise from the rear (-180 deg); rays without a return are skipped. Points are
+in the sensor frame L_k (x forward, y left, z up, origin at the sensor). Motion during a sweep is
+not simulated (KITTI's scans are de-skewed likewise).
+
+Segmentation errors (:func:`corrupt_labels`): RangeNet++ errs in patches, mostly along class
+borders, between similar classes (road/sidewalk/parking, building/vegetation/fence, ...). Whole
+elliptical patches of the range image (1-7 rows x 7-81 columns) of one class are relabelled --
+near a border to the neighbouring class, elsewhere to a confusable one -- until
+``cfg.label_error_rate`` of the points carry a wrong label. The instance bits (upper 16) are 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..config import SimConfig
+from ..datasets.base import Scan
+from ..geo import SE2
+from .world import (
+    CELL_M,
+    GROUND_HEIGHT_M,
+    GROUND_LABEL,
+    GROUND_RETURNS,
+    MATERIAL_LABEL,
+    TILE_CELLS,
+    TILE_SHIFT,
+    World,
+)
+
+UPPER_BLOCK_DEG = (2.0, -8.33)
+LOWER_BLOCK_DEG = (-8.87, -24.9)
+
+
+@dataclass(frozen=True)
+class LidarModel:
+    """The sensor's geometry and noise. ``elevations_rad`` (64,) float64, ascending (lowest
+    beam first); ``azimuths_rad`` (C,) float64 column angles in L_k (counter-clockwise from x,
+    starting at -pi); heights and ranges in metres."""
+
+    elevations_rad: np.ndarray
+    azimuths_rad: np.ndarray
+    height_m: float
+    max_range_m: float
+    min_range_m: float
+    range_noise_m: float
+    label_error_rate: float
+
+    @staticmethod
+    def from_config(cfg: SimConfig) -> LidarModel:
+        upper = np.linspace(*UPPER_BLOCK_DEG, 32)
+        lower = np.linspace(*LOWER_BLOCK_DEG, 32)
+        elev = np.radians(np.sort(np.concatenate((upper, lower))))
+        n = round(360.0 / cfg.azimuth_resolution_deg)
+        az = -math.pi + np.arange(n) * (2.0 * math.pi / n)
+        return LidarModel(
+            elev,
+            az,
+            cfg.sensor_height_m,
+            cfg.max_range_m,
+            cfg.min_range_m,
+            cfg.range_noise_m,
+            cfg.label_error_rate,
+        )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, columns) of the range image: (64, C)."""
+        return len(self.elevations_rad), len(self.azimuths_rad)
+
+
+# SemanticKITTI raw label -> mean remission (KITTI's are mostly below 0.5).
+_REMISSION = {
+    40: 0.22,
+    44: 0.24,
+    48: 0.28,
+    50: 0.30,
+    51: 0.32,
+    70: 0.42,
+    71: 0.36,
+    72: 0.38,
+    10: 0.18,
+    80: 0.45,
+}
+_REMISSION_TABLE = np.full(256, 0.3, dtype=np.float32)
+for _label, _value in _REMISSION.items():
+    _REMISSION_TABLE[_label] = _value
+
+
+_GROUND_TABLE = np.zeros(256, dtype=np.bool_)
+_GROUND_TABLE[[40, 44, 48, 49, 72]] = True
+_GRAZING_RAD = math.radians(1.5)
+
+
+@dataclass(frozen=True)
+class RangeImage:
+    """One sweep as a range image, lowest beam in row 0 (as cast; :func:`to_scan` flips it).
+
+    * ``horizontal_m`` (64, C) float32 -- horizontal distance of each return, NaN where none.
+    * ``label`` (64, C) uint16 -- true SemanticKITTI label, 0 where no return.
+    * ``azimuth_rad`` (C,) float64 -- the columns' azimuths in L_k (this sweep's phase included).
+    """
+
+    horizontal_m: np.ndarray
+    label: np.ndarray
+    azimuth_rad: np.ndarray
+
+
+def cast(world: World, pose: SE2, model: LidarModel, *, seed: int) -> RangeImage:
+    """Cast one sweep from the planar pose ``T_G_L`` (metres, radians, frame G) of the sensor.
+
+    ``seed`` draws the optical depths of porous materials and the sweep's azimuth phase (a
+    spinning sensor does not start its columns at the same angle every sweep)."""
+    rng = np.random.default_rng([int(seed), 1])
+    view = world.raster(np.array([pose.x, pose.y]), model.max_range_m)
+    nb, nc = model.shape
+    phase = rng.uniform(0.0, 1.0) * (model.azimuths_rad[1] - model.azimuths_rad[0]) if nc > 1 else 0.0
+    tau = rng.exponential(1.0, size=(nc, nb)).astype(np.float32)
+    r = np.empty((nc, nb), dtype=np.float32)
+    lab = np.zeros((nc, nb), dtype=np.uint8)
+    azimuth = model.azimuths_rad + phase
+    _cast_columns(
+        (pose.x - view.origin[0]) / CELL_M,
+        (pose.y - view.origin[1]) / CELL_M,
+        pose.yaw,
+        model.height_m,
+        azimuth,
+        np.tan(model.elevations_rad),
+        model.max_range_m,
+        view.slot_of,
+        view.ground,
+        view.a_bot,
+        view.a_top,
+        view.a_mat,
+        view.b_bot,
+        view.b_top,
+        view.b_mat,
+        GROUND_HEIGHT_M,
+        GROUND_LABEL,
+        GROUND_RETURNS,
+        MATERIAL_LABEL,
+        world.extinction,
+        tau,
+        r,
+        lab,
+    )
+    return RangeImage(np.ascontiguousarray(r.T), np.ascontiguousarray(lab.T).astype(np.uint16), azimuth)
+
+
+@numba.njit(cache=True, nogil=True)
+def _cast_columns(
+    px,
+    py,
+    yaw,
+    h,
+    az,
+    tan_e,
+    max_r,
+    slot_of,
+    ground,
+    a_bot,
+    a_top,
+    a_mat,
+    b_bot,
+    b_top,
+    b_mat,
+    g_height,
+    g_label,
+    g_returns,
+    m_label,
+    m_ext,
+    tau,
+    out_r,
+    out_lab,
+):  # pragma: no cover - compiled
+    nb = tan_e.shape[0]
+    ny, nx = slot_of.shape
+    done = np.zeros(nb, dtype=np.bool_)
+    depth = np.zeros(nb, dtype=np.float64)
+    mask = TILE_CELLS - 1
+    for c in range(az.shape[0]):
+        a = yaw + az[c]
+        dx = math.cos(a)
+        dy = math.sin(a)
+        for j in range(nb):
+            done[j] = False
+            depth[j] = 0.0
+            out_r[c, j] = np.nan
+            out_lab[c, j] = 0
+        remaining = nb
+        lo = 0
+        hi = nb - 1
+        ix = math.floor(px)
+        iy = math.floor(py)
+        sx = 1 if dx > 0 else -1
+        sy = 1 if dy > 0 else -1
+        inf = 1e30
+        tdx = abs(1.0 / dx) if dx != 0.0 else inf
+        tdy = abs(1.0 / dy) if dy != 0.0 else inf
+        tmx = ((ix + 1 - px) if dx > 0 else (px - ix)) * tdx if dx != 0.0 else inf
+        tmy = ((iy + 1 - py) if dy > 0 else (py - iy)) * tdy if dy != 0.0 else inf
+        t0 = 0.0
+        while remaining > 0:
+            t1 = min(tmx, tmy)
+            r0 = t0 * CELL_M
+            r1 = min(t1 * CELL_M, max_r)
+            g = 0
+            am = 0
+            bm = 0
+            tx = ix >> TILE_SHIFT
+            ty = iy >> TILE_SHIFT
+            if 0 <= tx < nx and 0 <= ty < ny:
+                s = slot_of[ty, tx]
+                if s >= 0:
+                    lx = ix & mask
+                    ly = iy & mask
+                    g = ground[s, ly, lx]
+                    am = a_mat[s, ly, lx]
+                    bm = b_mat[s, ly, lx]
+            gz = g_height[g]
+            # Ground: only the lowest flying beam can reach it first (beams are sorted by
+            # elevation, so a higher one is above it at every range).
+            while lo <= hi:
+                if done[lo]:
+                    lo += 1
+                    continue
+                t = tan_e[lo]
+                if t >= 0.0:
+                    break
+                z0 = h + r0 * t
+                if z0 <= gz:
+                    rh = r0  # the face of a kerb
+                else:
+                    if h + r1 * t > gz:
+                        break
+                    rh = (gz - h) / t
+                done[lo] = True
+                remaining -= 1
+                if g_returns[g]:
+                    out_r[c, lo] = rh
+                    out_lab[c, lo] = g_label[g]
+                lo += 1
+            while hi >= lo and done[hi]:
+                hi -= 1
+            if am != 0 or bm != 0:
+                # Only beams whose height range over this cell meets [z_lo, z_hi] can stop here;
+                # heights grow with the beam index at any range, so find the first by bisection
+                # and stop at the first beam entirely above.
+                z_lo = inf
+                z_hi = -inf
+                if am != 0:
+                    z_lo = a_bot[s, ly, lx] * 0.01
+                    z_hi = a_top[s, ly, lx] * 0.01
+                if bm != 0:
+                    z_lo = min(z_lo, b_bot[s, ly, lx] * 0.01)
+                    z_hi = max(z_hi, b_top[s, ly, lx] * 0.01)
+                j0 = lo
+                j1 = hi + 1
+                while j0 < j1:
+                    jm = (j0 + j1) // 2
+                    t = tan_e[jm]
+                    if h + (r1 * t if t > 0.0 else r0 * t) < z_lo:
+                        j0 = jm + 1
+                    else:
+                        j1 = jm
+                for j in range(j0, hi + 1):
+                    if done[j]:
+                        continue
+                    t = tan_e[j]
+                    if h + (r0 * t if t > 0.0 else r1 * t) > z_hi:
+                        break
+                    best = inf
+                    best_lab = 0
+                    for layer in range(2):
+                        if layer == 0:
+                            mat = am
+                            if mat == 0:
+                                continue
+                            zb = a_bot[s, ly, lx] * 0.01
+                            zt = a_top[s, ly, lx] * 0.01
+                        else:
+                            mat = bm
+                            if mat == 0:
+                                continue
+                            zb = b_bot[s, ly, lx] * 0.01
+                            zt = b_top[s, ly, lx] * 0.01
+                        # Ranges where the beam is inside [zb, zt], clipped to this cell.
+                        if t == 0.0:
+                            if h < zb or h > zt:
+                                continue
+                            ra = r0
+                            rb = r1
+                        else:
+                            ra = (zb - h) / t
+                            rb = (zt - h) / t
+                            if ra > rb:
+                                ra, rb = rb, ra
+                            ra = max(ra, r0)
+                            rb = min(rb, r1)
+                        if ra > rb:
+                            continue
+                        k = m_ext[mat]
+                        if k <= 0.0:
+                            rh = ra
+                        else:
+                            need = tau[c, j] - depth[j]
+                            if k * (rb - ra) < need:
+                                depth[j] += k * (rb - ra)
+                                continue
+                            rh = ra + need / k
+                        if rh < best:
+                            best = rh
+                            best_lab = m_label[mat]
+                    if best < inf:
+                        done[j] = True
+                        remaining -= 1
+                        out_r[c, j] = best
+                        out_lab[c, j] = best_lab
+            if r1 >= max_r:
+                break
+            t0 = t1
+            if tmx < tmy:
+                tmx += tdx
+                ix += sx
+            else:
+                tmy += tdy
+                iy += sy
+
+
+def to_scan(image: RangeImage, model: LidarModel, *, seed: int, labels: np.ndarray | None = None) -> Scan:
+    """Points of a range image with range noise, dropouts and remission, in the sensor frame L_k.
+
+    ``labels`` (64, C) uint16 replaces the image's true labels (e.g. after :func:`corrupt_labels`).
+    A return is lost with probability ``0.02 + 0.5 (range / max range)^3`` (weak echoes far
+    away), plus ``0.6 exp(-|elevation| / 1.5 deg)`` on the ground (echoes at grazing incidence:
+    far rings on the road break up, as in KITTI). Returns a :class:`Scan`: (P, 4) float32 x, y, z,
+    remission and (P,) uint32 labels, in the order of the module docstring (top beam first)."""
+    rng = np.random.default_rng([int(seed), 2])
+    nb, nc = model.shape
+    noise = rng.standard_normal((nb, nc), dtype=np.float32) * np.float32(model.range_noise_m)
+    keep_u = rng.random((nb, nc), dtype=np.float32)
+    rem_noise = rng.standard_normal((nb, nc), dtype=np.float32) * np.float32(0.06)
+    lab = image.label if labels is None else labels
+    e = model.elevations_rad[::-1]
+    points, out_labels = _to_points(
+        np.ascontiguousarray(image.horizontal_m[::-1]),
+        np.ascontiguousarray(image.label[::-1]),
+        np.ascontiguousarray(lab[::-1]),
+        np.ascontiguousarray(e),
+        np.cos(e),
+        np.sin(e),
+        np.cos(image.azimuth_rad),
+        np.sin(image.azimuth_rad),
+        noise,
+        keep_u,
+        rem_noise,
+        _REMISSION_TABLE,
+        _GROUND_TABLE,
+        model.min_range_m,
+        model.max_range_m,
+    )
+    return Scan(points=points, labels=out_labels)
+
+
+@numba.njit(cache=True, nogil=True)
+def _to_points(
+    hr, true_lab, lab, elev, ce, se, ca, sa, noise, keep_u, rem_noise, rem_table, ground_lab, min_r, max_r
+):  # pragma: no cover
+    nb, nc = hr.shape
+    rho = np.empty((nb, nc), dtype=np.float64)
+    n = 0
+    for i in range(nb):
+        for j in range(nc):
+            rho[i, j] = -1.0
+            if true_lab[i, j] == 0 or not np.isfinite(hr[i, j]):
+                continue
+            r = hr[i, j] / ce[i] + noise[i, j]
+            if r < min_r or r > max_r:
+                continue
+            q = r / max_r
+            drop = 0.02 + 0.5 * q * q * q
+            if ground_lab[true_lab[i, j]]:
+                drop += 0.6 * math.exp(-abs(elev[i]) / _GRAZING_RAD)
+            if keep_u[i, j] < drop:
+                continue
+            rho[i, j] = r
+            n += 1
+    points = np.empty((n, 4), dtype=np.float32)
+    labels = np.empty(n, dtype=np.uint32)
+    k = 0
+    for i in range(nb):
+        for j in range(nc):
+            r = rho[i, j]
+            if r < 0.0:
+                continue
+            h = r * ce[i]
+            points[k, 0] = h * ca[j]
+            points[k, 1] = h * sa[j]
+            points[k, 2] = r * se[i]
+            m = rem_table[true_lab[i, j]] + rem_noise[i, j]  # the surface, not its predicted class
+            points[k, 3] = min(max(m, 0.0), 1.0)
+            labels[k] = lab[i, j]
+            k += 1
+    return points, labels
+
+
+def simulate_scan(
+    world: World, pose: SE2, model: LidarModel, *, seed: int, label_errors: bool = True
+) -> Scan:
+    """One simulated sweep from ``pose`` (``T_G_L``, planar, frame G): ray casting, range noise,
+    remission and (unless ``label_errors`` is false) the segmentation-error model."""
+    image = cast(world, pose, model, seed=seed)
+    labels = None
+    if label_errors and model.label_error_rate > 0:
+        labels = corrupt_labels(image.label, model.label_error_rate, np.random.default_rng([int(seed), 3]))
+    return to_scan(image, model, seed=seed, labels=labels)
+
+
+# ---------------------------------------------------------------------------------------------
+# Segmentation errors
+# ---------------------------------------------------------------------------------------------
+
+CONFUSION: dict[int, tuple[tuple[int, ...], tuple[float, ...]]] = {
+    40: ((48, 44, 72), (0.5, 0.3, 0.2)),
+    44: ((40, 48), (0.6, 0.4)),
+    48: ((40, 72, 44), (0.45, 0.35, 0.2)),
+    72: ((70, 48), (0.6, 0.4)),
+    50: ((70, 51), (0.5, 0.5)),
+    51: ((50, 70), (0.5, 0.5)),
+    70: ((72, 50, 51, 71), (0.35, 0.25, 0.2, 0.2)),
+    71: ((70, 80), (0.7, 0.3)),
+    10: ((51, 70, 50), (0.4, 0.3, 0.3)),
+    80: ((71, 50), (0.5, 0.5)),
+}
+"""For each SemanticKITTI label the labels a segmentation network confuses it with, and how often."""
+
+
+def corrupt_labels(
+    labels: np.ndarray, rate: float, rng: np.random.Generator, *, border_share: float = 0.7
+) -> np.ndarray:
+    """Spatially clustered label errors on a range image.
+
+    ``labels`` (R, C) uint16, 0 = no return. Patches are centred, with probability
+    ``border_share``, on a pixel next to another class (the patch then takes that neighbour's
+    class: a blurred border), otherwise on any labelled pixel (relabelled to a class from
+    :data:`CONFUSION`). Each patch is an ellipse of 1-7 rows and 7-81 columns (wrapping around
+    the azimuth) that changes only pixels of the centre's class. Patches are added until
+    ``rate`` of the labelled pixels have changed. Returns a new (R, C) uint16 array."""
+    out = labels.copy()
+    valid = labels > 0
+    n_valid = int(valid.sum())
+    target = rate * n_valid
+    if n_valid == 0 or target <= 0:
+        return out
+    nr, nc = labels.shape
+    border = np.zeros_like(valid)
+    right = np.roll(labels, -1, axis=1)
+    border |= valid & (right > 0) & (right != labels)
+    left = np.roll(labels, 1, axis=1)
+    border |= valid & (left > 0) & (left != labels)
+    border[:-1] |= valid[:-1] & (labels[1:] > 0) & (labels[1:] != labels[:-1])
+    border[1:] |= valid[1:] & (labels[:-1] > 0) & (labels[:-1] != labels[1:])
+    border_px = np.flatnonzero(border)
+    valid_px = np.flatnonzero(valid)
+    changed = np.zeros_like(valid)
+    count = 0
+    for _ in range(20 * int(target) + 100):
+        if count >= target:
+            break
+        at_border = len(border_px) > 0 and rng.random() < border_share
+        p = int(
+            border_px[rng.integers(len(border_px))] if at_border else valid_px[rng.integers(len(valid_px))]
+        )
+        r, c = divmod(p, nc)
+        src = int(labels[r, c])
+        if src not in CONFUSION:
+            continue
+        if at_border:
+            nb = [
+                int(labels[rr, cc % nc])
+                for rr, cc in ((r, c - 1), (r, c + 1), (r - 1, c), (r + 1, c))
+                if 0 <= rr < nr and labels[rr, cc % nc] not in (0, src)
+            ]
+            dst = nb[rng.integers(len(nb))] if nb else src
+        else:
+            targets, weights = CONFUSION[src]
+            dst = int(targets[rng.choice(len(targets), p=weights)])
+        if dst == src:
+            continue
+        hr = int(rng.integers(0, 4)) + 0.5
+        hc = int(rng.integers(3, 41)) + 0.5
+        rows = np.arange(max(0, int(r - hr)), min(nr, int(r + hr) + 1))
+        cols = np.arange(int(c - hc), int(c + hc) + 1)
+        inside = ((rows[:, None] - r) / hr) ** 2 + ((cols[None, :] - c) / hc) ** 2 <= 1.0
+        cols %= nc
+        block = labels[np.ix_(rows, cols)]
+        hit = inside & (block == src) & ~changed[np.ix_(rows, cols)]
+        rr, cc = np.nonzero(hit)
+        out[rows[rr], cols[cc]] = dst
+        changed[rows[rr], cols[cc]] = True
+        count += len(rr)
+    return out

@@ -1,0 +1,46 @@
+"""The short form of the KITTI-on-OSM benchmark (one sequence) on the shared data, and its
+refusal of a data folder that is not there."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from test_cli_run import run_cli
+
+KEYS = (
+    "recall_top1",
+    "recall_top5",
+    "recall_top10",
+    "recall_2m",
+    "recall_5m",
+    "recall_10m",
+    "queries",
+    "frames",
+)
+
+
+def test_benchmark_one_sequence(shared_data: Path, tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    assert run_cli(["benchmark", "--data", shared_data, "--sequences", "07", "--out", out]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["methods"]) == {"interkey", "scan-context", "brisk"}
+    for method in results["methods"].values():
+        seq = method["sequences"]["07"]
+        for key in KEYS:
+            assert key in seq and key in method["average"], key
+        assert seq["frames"] == 1101  # KITTI 07 has 1101 frames
+        assert seq["queries"] > 20
+        assert 0.0 <= seq["recall_top1"] <= seq["recall_top5"] <= seq["recall_top10"] <= 1.0
+    assert results["data"]["07"]["intersections"] == 39  # the KITTI 00/07 map, paper preset
+    assert abs(results["data"]["07"]["distance_km"] - 0.69) < 0.03  # Table I: 0.69 km
+    tables = (out / "tables.md").read_text()
+    assert "published (real KITTI)" in tables
+    assert (out / "curves_07.png").is_file()
+
+
+def test_benchmark_without_data_exits_2(tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    assert run_cli(["benchmark", "--data", tmp_path / "nowhere", "--sequences", "07", "--out", out]) == 2
+    assert not out.exists()
+    assert run_cli(["benchmark", "--data", tmp_path, "--sequences", "03", "--out", out]) == 2
