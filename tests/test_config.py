@@ -1,0 +1,77 @@
+"""Configuration: the paper's Table II defaults, YAML overrides, and refusals that name the key."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from interkey import config as cfgmod
+from interkey.config import Config
+from interkey.errors import ConfigError
+from test_cli_run import run_cli
+
+
+def test_defaults_are_table_ii() -> None:
+    c = Config()
+    assert (c.image.size_m, c.image.resolution, c.image.pixels) == (120.0, 0.16, 750)
+    assert (c.keyframes.window, c.keyframes.distance_m, c.keyframes.heading_deg) == (21, 5.0, 10.0)
+    assert c.keyframes.heading_rad == pytest.approx(math.radians(10.0))
+    d = c.describe
+    assert (d.outer_radius_m, d.inner_radius_m, d.symmetry_threshold, d.rings, d.base_cells) == (
+        40.0,
+        10.0,
+        0.1,
+        8,
+        8,
+    )
+    assert c.match.threshold == 50
+    assert c.roads.preset == "paper"
+
+
+def test_partial_override_keeps_other_defaults(tmp_path: Path) -> None:
+    p = tmp_path / "c.yaml"
+    p.write_text("match:\n  threshold: 40\nkeyframes:\n  window: 11\n")
+    c = cfgmod.load(p)
+    assert c.match.threshold == 40
+    assert c.keyframes.window == 11
+    assert c.match.top_n == Config().match.top_n
+    assert c.describe == Config().describe
+
+
+def test_dump_round_trips() -> None:
+    text = cfgmod.dump_yaml(Config())
+    assert cfgmod.from_dict(yaml.safe_load(text)) == Config()
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("match:\n  treshold: 3\n", "match.treshold"),
+        ("images:\n  size_m: 3\n", "images"),
+        ("image:\n  resolution: -1\n", "image.resolution"),
+        ("keyframes:\n  window: 2.5\n", "keyframes.window"),
+        ("keyframes:\n  window: 20\n", "keyframes.window"),
+        ("roads:\n  preset: motorways\n", "roads.preset"),
+        ("describe:\n  inner_radius_m: 50\n", "describe.inner_radius_m"),
+    ],
+)
+def test_bad_values_name_the_key(tmp_path: Path, text: str, key: str) -> None:
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=rf"'{key}'|{key}"):
+        cfgmod.load(p)
+
+
+def test_cli_config_dump_and_refusal(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert run_cli(["config", "dump"]) == 0
+    assert yaml.safe_load(capsys.readouterr().out)["describe"]["rings"] == 8
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("match: {nope: 1}\n")
+    assert run_cli(["config", "dump", "--config", bad]) == 2
+    err = capsys.readouterr().err
+    assert "match.nope" in err and str(bad) in err
+    assert "Traceback" not in err
+    assert run_cli(["config", "dump", "--config", tmp_path / "missing.yaml"]) == 2
