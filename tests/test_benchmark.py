@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from test_cli_run import run_cli
+from clihelp import run_cli
 
 KEYS = (
     "recall_top1",

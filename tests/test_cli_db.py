@@ -4,16 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from interkey.cli import main
+from clihelp import run_cli_capture
 from interkey.database import load_database
 from synthetic import write_tiny_map
 
-
-def _run(args: list[str], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exc:
-        main(args)
-    out, err = capsys.readouterr()
-    return int(exc.value.code or 0), out, err
+_run = run_cli_capture
 
 
 @pytest.fixture(scope="module")

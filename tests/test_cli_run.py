@@ -10,21 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from interkey.cli import main
+from clihelp import run_cli
 from interkey.config import Config
 from interkey.datasets.sim import SimulatedSequence
 from interkey.lidar.keyframes import select_keyframes
 from interkey.osm.read import read_map
 from interkey.sim.export import write_kitti
 from interkey.sim.town import write_town
-
-
-def run_cli(args: list[str]) -> int:
-    try:
-        main([str(a) for a in args])
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return 0
 
 
 @pytest.fixture(scope="module")

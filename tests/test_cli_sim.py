@@ -6,17 +6,12 @@ import numpy as np
 import pytest
 import yaml
 
-from interkey.cli import main
+from clihelp import run_cli_capture
 from interkey.datasets.kitti import KittiSequence
 from interkey.geo import Projection
 from synthetic import TINY_MAP_ORIGIN, write_tiny_map
 
-
-def _run(args: list[str], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exc:
-        main(args)
-    out, err = capsys.readouterr()
-    return int(exc.value.code or 0), out, err
+_run = run_cli_capture
 
 
 @pytest.fixture(scope="module")

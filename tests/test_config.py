@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from clihelp import run_cli
 from interkey import config as cfgmod
 from interkey.config import Config
 from interkey.errors import ConfigError
-from test_cli_run import run_cli
 
 
 def test_defaults_are_table_ii() -> None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -157,44 +157,23 @@ def match_queries(
 
 
 def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: Config) -> QueryRecord:
-    centre = int(qs.window.centre)
+    record = QueryRecord(
+        qs.index, int(qs.window.centre), qs.available, None, None, False, (), False, None, qs.reason
+    )
     if qs.site is None:
-        return QueryRecord(qs.index, centre, qs.available, None, None, False, (), False, None, qs.reason)
-    detected = qs.site.T_ref_S.apply(qs.site.position)[0]
+        return record
+    record = replace(record, detected=qs.site.T_ref_S.apply(qs.site.position)[0])
     desc = method.describe(qs.site, symmetric_policy="smallest-angle")
     if not desc.ok:
-        return QueryRecord(
-            qs.index, centre, qs.available, detected, None, False, (), False, None, desc.reason
-        )
+        return replace(record, reason=desc.reason)
     kp = desc.keypoints[0]
-    T_Lc_I = qs.site.T_ref_S @ kp.pose
+    record = replace(record, T_Lc_I=qs.site.T_ref_S @ kp.pose, symmetric=kp.symmetric)
     cands = tuple(matcher.query(kp.bits, top_n=cfg.match.top_n))
     if not cands:
-        return QueryRecord(
-            qs.index,
-            centre,
-            qs.available,
-            detected,
-            T_Lc_I,
-            kp.symmetric,
-            (),
-            False,
-            None,
-            "no map keypoint in range",
-        )
-    best = cands[0]
-    accepted = best.distance <= cfg.match.threshold and distinctive(cands, cfg.match.ratio)
-    return QueryRecord(
-        qs.index,
-        centre,
-        qs.available,
-        detected,
-        T_Lc_I,
-        kp.symmetric,
-        cands,
-        accepted,
-        georeference(best.pose, T_Lc_I),
-        None,
+        return replace(record, reason="no map keypoint in range")
+    accepted = cands[0].distance <= cfg.match.threshold and distinctive(cands, cfg.match.ratio)
+    return replace(
+        record, candidates=cands, accepted=accepted, T_G_Lc=georeference(cands[0].pose, record.T_Lc_I)
     )
 
 
