@@ -15,7 +15,8 @@ from interkey.pipeline import distinctive
 
 
 def _cand(rank: int, node: int, distance: int) -> Candidate:
-    return Candidate(rank, rank - 1, node, distance, np.zeros(2), SE2())
+    # One database row per node here: the row index is the node id.
+    return Candidate(rank, node, node, distance, np.zeros(2), SE2())
 
 
 def test_distinctive_compares_with_other_intersections_only() -> None:
@@ -69,3 +70,39 @@ def test_persistent_pixels_need_several_keyframes() -> None:
     assert img[4, 5]  # row = M/2 - y = 4.5 -> 4, col = M/2 + x = 5.5 -> 5
     assert persistent_pixels(xy, source, m, res, 1).sum() == 2
     assert persistent_pixels(xy, source, m, res, 4).sum() == 0
+
+
+def test_every_branch_policy_lists_the_characteristic_orientation_first() -> None:
+    from interkey.describe.orient import determine_orientation
+
+    # A T junction: branches east, west and north. The summary vector points north, so eq. 6
+    # picks the north branch; "every-branch" adds east and west after it.
+    centroids = np.array([[20.0, 0.0], [-20.0, 0.0], [0.0, 20.0]])
+    ori = determine_orientation(np.zeros(2), centroids, 0.1, "every-branch")
+    assert not ori.symmetric
+    assert ori.chosen == (2, 0, 1)
+    assert determine_orientation(np.zeros(2), centroids, 0.1, "smallest-angle").chosen == (2,)
+
+
+class _FakeMatcher:
+    """Returns fixed candidates per query descriptor (keyed by its first byte)."""
+
+    def __init__(self, table: dict[int, list[Candidate]]) -> None:
+        self.table = table
+
+    def query(self, bits: np.ndarray, *, top_n: int) -> list[Candidate]:
+        return self.table[int(bits[0])][:top_n]
+
+
+def test_best_over_orientations_keeps_each_row_once_at_its_smallest_distance() -> None:
+    from interkey.pipeline import _best_over_orientations
+    from interkey.types import Keypoint
+
+    k0 = Keypoint(np.array([0], np.uint8), SE2(1.0, 2.0, 0.0))
+    k1 = Keypoint(np.array([1], np.uint8), SE2(1.0, 2.0, 1.5))
+    matcher = _FakeMatcher(
+        {0: [_cand(1, 5, 40), _cand(2, 6, 45)], 1: [_cand(1, 6, 20), _cand(2, 5, 50), _cand(3, 8, 60)]}
+    )
+    cands, kp = _best_over_orientations((k0, k1), matcher, 10)  # type: ignore[arg-type]
+    assert [(c.node_id, c.distance, c.rank) for c in cands] == [(6, 20, 1), (5, 40, 2), (8, 60, 3)]
+    assert kp is k1  # the orientation that produced the best candidate

@@ -186,6 +186,12 @@ class MatchConfig:
     prior_radius_m: float | None = _f(
         None, "only map keypoints within this distance of a rough prior position (null: all)", min=0.0
     )
+    query_orientations: str = _f(
+        "every-branch",
+        "characteristic: the query is described in eq. 6's orientation only (the paper); every-branch "
+        "(beyond the paper): in every branch orientation, and the best match over all of them counts",
+        choices=("characteristic", "every-branch"),
+    )
     ratio: float | None = _f(
         0.85,
         "distinctiveness test (beyond the paper): accept only when the best distance is at most this "

@@ -35,7 +35,7 @@ from .lidar.keyframes import Window, select_keyframes, windows
 from .localize import Fix, consistent_fixes, georeference, track
 from .match import Candidate, Matcher
 from .progress import ProgressFn
-from .types import Site
+from .types import Keypoint, Site
 
 log = logging.getLogger(__name__)
 
@@ -163,18 +163,33 @@ def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: C
     if qs.site is None:
         return record
     record = replace(record, detected=qs.site.T_ref_S.apply(qs.site.position)[0])
-    desc = method.describe(qs.site, symmetric_policy="smallest-angle")
+    every = cfg.match.query_orientations == "every-branch"
+    desc = method.describe(qs.site, symmetric_policy="every-branch" if every else "smallest-angle")
     if not desc.ok:
         return replace(record, reason=desc.reason)
-    kp = desc.keypoints[0]
+    cands, kp = _best_over_orientations(desc.keypoints, matcher, cfg.match.top_n)
     record = replace(record, T_Lc_I=qs.site.T_ref_S @ kp.pose, symmetric=kp.symmetric)
-    cands = tuple(matcher.query(kp.bits, top_n=cfg.match.top_n))
     if not cands:
         return replace(record, reason="no map keypoint in range")
     accepted = cands[0].distance <= cfg.match.threshold and distinctive(cands, cfg.match.ratio)
     return replace(
         record, candidates=cands, accepted=accepted, T_G_Lc=georeference(cands[0].pose, record.T_Lc_I)
     )
+
+
+def _best_over_orientations(
+    keypoints: tuple[Keypoint, ...], matcher: Matcher, top_n: int
+) -> tuple[tuple[Candidate, ...], Keypoint]:
+    """The top-N map keypoints over all query keypoints (one per orientation): each database row
+    once, at its smallest distance to any of them; and the query keypoint of the best one."""
+    best: dict[int, tuple[int, int, Candidate]] = {}
+    for q, kp in enumerate(keypoints):
+        for c in matcher.query(kp.bits, top_n=top_n):
+            if c.index not in best or c.distance < best[c.index][0]:
+                best[c.index] = (c.distance, q, c)
+    ranked = sorted(best.values(), key=lambda t: (t[0], t[2].index))[:top_n]
+    cands = tuple(replace(c, rank=r) for r, (_, _, c) in enumerate(ranked, start=1))
+    return cands, keypoints[ranked[0][1] if ranked else 0]
 
 
 def distinctive(cands: tuple[Candidate, ...], ratio: float | None) -> bool:

@@ -72,7 +72,7 @@ def evaluate(
         list(saved.result.queries),
         saved.result.poses,
         gt,
-        bundle.intersections_xy,
+        bm.matchable_xy(saved.database),
         cfg,
         sequence=seq.name,
         method=saved.result.method,

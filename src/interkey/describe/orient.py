@@ -10,6 +10,11 @@ A symmetric intersection (|nu^s| <= tau^s) follows a policy:
   gets one keypoint per branch and matching picks the best.
 * ``"smallest-angle"`` (LiDAR side): the branch orientation with the smallest angle in the image
   coordinate system, :func:`interkey.geo.angle_in_image` (counter-clockwise from +x, in [0, 2 pi)).
+
+``"every-branch"`` goes beyond the paper: every branch orientation, symmetric or not, the one the
+paper would choose ("smallest-angle" rule) first. A query described this way is matched in every
+orientation, so a branch the sensor missed or added (which moves nu^s and can flip eq. 6's choice)
+no longer costs the match.
 """
 
 from __future__ import annotations
@@ -23,8 +28,8 @@ import numpy as np
 from ..errors import InterkeyError
 from ..geo import angle_in_image
 
-SymmetricPolicy = Literal["all", "smallest-angle"]
-POLICIES: tuple[SymmetricPolicy, ...] = ("all", "smallest-angle")
+SymmetricPolicy = Literal["all", "smallest-angle", "every-branch"]
+POLICIES: tuple[SymmetricPolicy, ...] = ("all", "smallest-angle", "every-branch")
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,11 +72,16 @@ def determine_orientation(
     if len(v) == 0:
         raise ValueError("orientation needs at least one branch")
     s = v.sum(axis=0)
-    if float(np.linalg.norm(s)) > threshold:
+    symmetric = float(np.linalg.norm(s)) <= threshold
+    if not symmetric:
         diff = np.abs(
             np.mod(np.arctan2(v[:, 1], v[:, 0]) - math.atan2(s[1], s[0]) + math.pi, 2 * math.pi) - math.pi
         )
-        return Orientation(v, s, False, (int(np.argmin(diff)),))
-    if policy == "all":
+        first = int(np.argmin(diff))
+    elif policy == "all":
         return Orientation(v, s, True, tuple(range(len(v))))
-    return Orientation(v, s, True, (int(np.argmin(angle_in_image(v))),))
+    else:
+        first = int(np.argmin(angle_in_image(v)))
+    if policy == "every-branch":
+        return Orientation(v, s, symmetric, (first, *(i for i in range(len(v)) if i != first)))
+    return Orientation(v, s, symmetric, (first,))

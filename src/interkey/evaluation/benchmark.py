@@ -120,6 +120,12 @@ def prepare_map(
     return MapBundle(data, dbs, graph.xy[nodes])
 
 
+def matchable_xy(db: Database) -> np.ndarray:
+    """(K, 2) the distinct map positions a query of ``db`` can retrieve (refined keypoint
+    positions, metres, G): a query is "near" when it lies within the true-match radius of one."""
+    return np.unique(np.asarray(db.xy, dtype=float).reshape(-1, 2), axis=0)
+
+
 def ground_truth_in(seq: Sequence, projection: Projection) -> np.ndarray:
     """(N, 3) ground-truth x, y, yaw of every frame in the frame G of ``projection``."""
     if seq.ground_truth is None or seq.georef is None:
@@ -155,7 +161,7 @@ def evaluate_sites(
             records,
             poses,
             gt,
-            bundle.intersections_xy,
+            matchable_xy(db),
             cfg,
             sequence=seq.name,
             method=name,
@@ -327,6 +333,7 @@ __all__ = [
     "format_seconds",
     "ground_truth_in",
     "load_benchmark_map",
+    "matchable_xy",
     "prepare_map",
     "render_tables",
     "summarize",

@@ -6,8 +6,8 @@ database's frame G through the sequence's georeference. Which queries count:
 * ``queries`` -- every keyframe window whose site was detected AND described (it has a keypoint and
   was matched); windows without a detection are not queries. Recall@TopN is reported over these.
 * ``queries_near`` -- the subset whose refined position (moved to G with the ground truth) lies
-  within ``evaluation.true_match_m`` of some map intersection: the queries that can be true at
-  all. Recall@TopN over them is reported as ``recall_near_top*``.
+  within ``evaluation.true_match_m`` of some map intersection's refined keypoint position (the
+  positions a retrieval returns, so exactly the queries that can be true at all). Recall@TopN over them is reported as ``recall_near_top*``.
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ def evaluate_run(
     gt_G
         (N, 3) ground-truth x, y, yaw per frame in G.
     map_xy
-        (K, 2) positions of the database's map intersections in G (for ``queries_near``).
+        (K, 2) positions in G of the database's keypoints (refined map intersections), for
+        ``queries_near``; see :func:`interkey.evaluation.benchmark.matchable_xy`.
     """
     radius = cfg.evaluation.true_match_m
     matched = [r for r in records if r.candidates and r.T_Lc_I is not None]
