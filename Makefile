@@ -25,8 +25,14 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 
+# Speed measurements (medians, one core); each script prints the machine it ran on.
 bench: $(STAMP)
-	$(BIN)/python -m benchmarks.run_all
+	$(BIN)/python -m benchmarks.bench_imprints
+	$(BIN)/python -m benchmarks.bench_describe
+	$(BIN)/python -m benchmarks.bench_match
+	$(BIN)/python -m benchmarks.bench_lidar
+	$(BIN)/python -m benchmarks.bench_sim
+	$(BIN)/python -m benchmarks.bench_pipeline
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info .pytest_cache

@@ -23,19 +23,11 @@ from interkey.describe.methods import METHODS, get_method
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "benchmarks"))
 from synthetic import synthetic_site  # noqa: E402
+from timing import median_ms  # noqa: E402
 
 KITTI00 = REPO.parent / "shared" / "data" / "osm" / "osm_context_geojson" / "kitti00_roads.geojson"
-
-
-def _median_ms(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(times)
 
 
 def main() -> None:
@@ -51,10 +43,10 @@ def main() -> None:
     print(f"synthetic junctions, {cfg.image.pixels} px imprints; median of {args.repeats} runs (ms)")
     for name, site in sites.items():
         mit = mitigate_site(site, cfg.describe)
-        t_mit = _median_ms(lambda site=site: mitigate_site(site, cfg.describe), args.repeats)
-        t_enc = _median_ms(lambda mit=mit: describe_mitigated(mit, cfg.describe, "all"), args.repeats)
+        t_mit = median_ms(lambda site=site: mitigate_site(site, cfg.describe), args.repeats)
+        t_enc = median_ms(lambda mit=mit: describe_mitigated(mit, cfg.describe, "all"), args.repeats)
         methods = {m: get_method(m, cfg) for m in METHODS}
-        whole = {m: _median_ms(lambda x=x, s=site: x.describe(s), args.repeats) for m, x in methods.items()}
+        whole = {m: median_ms(lambda x=x, s=site: x.describe(s), args.repeats) for m, x in methods.items()}
         cols = "  ".join(f"{m} {t:6.2f}" for m, t in whole.items())
         print(f"  {name:20s} mitigation {t_mit:6.2f}  orientation+encoding {t_enc:6.2f}  | whole: {cols}")
 
@@ -71,7 +63,7 @@ def main() -> None:
     for m in METHODS:
         method = get_method(m, cfg)
         reps = max(args.repeats // 10, 3)
-        per_site = [_median_ms(lambda s=s, method=method: method.describe(s), reps) for s in real]
+        per_site = [median_ms(lambda s=s, method=method: method.describe(s), reps) for s in real]
         t = time.perf_counter()
         db = build_database(data, cfg, method=m)
         total = time.perf_counter() - t

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
+import sys
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -25,15 +25,8 @@ from interkey.describe.methods import HammingIndex, get_method
 from interkey.geo import Projection
 from interkey.match import Matcher, _top_n
 
-
-def _median_ms(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(times)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import median_ms
 
 
 def random_database(n: int, method: str, seed: int = 0) -> Database:
@@ -73,15 +66,15 @@ def main() -> None:
     q = rng.integers(0, 256, db.nbytes, dtype=np.uint8)
     print(f"database: {n} keypoints x {db.nbytes} bytes (interkey); median of {reps} queries, one core")
 
-    bytewise = _median_ms(lambda: np.bitwise_count(db.bits ^ q).sum(axis=1, dtype=np.int64), reps)
+    bytewise = median_ms(lambda: np.bitwise_count(db.bits ^ q).sum(axis=1, dtype=np.int64), reps)
     print(f"  numpy byte-wise XOR+bitwise_count+sum   {bytewise:7.3f} ms")
     index = HammingIndex(db.bits)
-    words = _median_ms(lambda: index.distances(q), reps)
+    words = median_ms(lambda: index.distances(q), reps)
     print(f"  HammingIndex (word-major uint64)        {words:7.3f} ms")
     d = index.distances(q)
-    select = _median_ms(lambda: _top_n(d, 10), reps)
+    select = median_ms(lambda: _top_n(d, 10), reps)
     print(f"  exact tie-stable top-10 selection       {select:7.3f} ms")
-    part = _median_ms(lambda: np.argpartition(d * n + np.arange(n), 10)[:10], reps)
+    part = median_ms(lambda: np.argpartition(d * n + np.arange(n), 10)[:10], reps)
     print(f"  (argpartition on distance*N+index)      {part:7.3f} ms")
     try:
         import faiss
@@ -90,21 +83,21 @@ def main() -> None:
         fx = faiss.IndexBinaryFlat(db.nbytes * 8)
         fx.add(db.bits)
         fq = q.reshape(1, -1)
-        ftime = _median_ms(lambda: fx.search(fq, 10), reps)
+        ftime = median_ms(lambda: fx.search(fq, 10), reps)
         print(f"  faiss IndexBinaryFlat search k=10       {ftime:7.3f} ms")
     except ImportError:
         print("  faiss not installed")
     matcher = Matcher(db)
-    full = _median_ms(lambda: matcher.query(q, top_n=10), reps)
+    full = median_ms(lambda: matcher.query(q, top_n=10), reps)
     print(f"  Matcher.query top-10 (interkey)         {full:7.3f} ms")
-    prior = _median_ms(lambda: matcher.query(q, top_n=10, prior_xy=np.zeros(2), prior_radius_m=1000.0), reps)
+    prior = median_ms(lambda: matcher.query(q, top_n=10, prior_xy=np.zeros(2), prior_radius_m=1000.0), reps)
     print(f"  Matcher.query top-10 with 1 km prior    {prior:7.3f} ms")
 
     for method in ("scan-context", "brisk"):
         mdb = random_database(n, method)
         mq = rng.integers(0, 256, mdb.nbytes, dtype=np.uint8)
         m = Matcher(mdb)
-        t = _median_ms(lambda m=m, mq=mq: m.query(mq, top_n=10), max(reps // 20, 5))
+        t = median_ms(lambda m=m, mq=mq: m.query(mq, top_n=10), max(reps // 20, 5))
         print(f"  Matcher.query top-10 ({method:12s})  {t:7.3f} ms  ({mdb.nbytes} bytes)")
 
 
