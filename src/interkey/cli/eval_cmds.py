@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
 import typer
 
-from ..config import Config
 from ..datasets.sim import SimulatedSequence
 from ..describe.methods import METHODS
 from ..errors import InterkeyError
@@ -142,7 +142,9 @@ def demo(
     out: Path = typer.Option(
         Path("out/demo"), "--out", help="Folder for the town, database, run and report."
     ),
-    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the town, the route and the simulation."),
+    seed: int | None = typer.Option(
+        None, "--seed", min=0, help="Seed of the town, the route and the simulation (default: sim.seed)."
+    ),
     length: float = typer.Option(
         3000.0, "--length", min=200.0, help="Length of the simulated drive, metres."
     ),
@@ -151,11 +153,13 @@ def demo(
     """The main job on the embedded default: generate the town, drive a route through it, simulate
     the LiDAR, build the databases, localize, evaluate, and print the tables."""
     cfg = load_config(config)
+    if seed is not None:
+        cfg = cfg.replace(sim=dataclasses.replace(cfg.sim, seed=seed))
+    seed = cfg.sim.seed
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     town = write_town(out / "town.osm", seed=seed)
     data = read_map(town)
-    cfg = _seeded(cfg, seed)
     with progress_bar("databases") as progress:
         bundle = bm.prepare_map(data, cfg, METHODS, progress=progress)
     bundle.databases["interkey"].save(out / "town.db")
@@ -173,9 +177,3 @@ def demo(
     _print_tables(summary, label)
     console.print(f"demo finished in {bm.format_seconds(time.perf_counter() - start)}")
     console.print(f"report with plots: {out / 'report'}")
-
-
-def _seeded(cfg: Config, seed: int) -> Config:
-    import dataclasses
-
-    return cfg.replace(sim=dataclasses.replace(cfg.sim, seed=seed))
