@@ -100,3 +100,21 @@ def test_bad_input_leaves_nothing_behind(drive: dict[str, Path], tmp_path: Path)
     assert run_cli(["localize", "--db", drive["db"], "--sequence", broken, "--out", out]) == 2
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_prior_option_is_checked(drive: dict[str, Path], tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    args = ["localize", "--db", drive["db"], "--sequence", drive["seq"], "--out", out]
+    assert run_cli([*args, "--prior", "north"]) == 2
+    assert "--prior" in capsys.readouterr().err
+    # A prior without a radius in the configuration is refused, not silently ignored.
+    assert run_cli([*args, "--prior", "49.0,8.4"]) == 2
+    assert "prior_radius_m" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_error_messages_are_printed_verbatim(tmp_path: Path, capsys) -> None:
+    odd = tmp_path / "map[/x][bold].osm"
+    assert run_cli(["build-db", odd, "-o", tmp_path / "db"]) == 2
+    err = capsys.readouterr().err
+    assert "[/x][bold]" in err and "Traceback" not in err

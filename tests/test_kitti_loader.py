@@ -305,7 +305,7 @@ def test_real_kitti_poses_and_georeference(shared_data, tmp_path):
     np.testing.assert_allclose(np.linalg.inv(T_w_velo[0]) @ T_w_velo, seq.ground_truth, atol=1e-5)
     assert geo.convention == "mercator" and np.allclose(geo.T_local_W, T_w_velo[0])
     # Mercator vs OPAL's ENU inverse differ by well under 1 % of the distance from the origin.
-    glat, glon = geo.world_to_latlon(seq.ground_truth[:, :2, 3])
+    glat, glon = geo.world_to_latlon(seq.ground_truth[:, :3, 3])
     north = (glat - lat) * 111_200.0
     east = (glon - lon) * 111_200.0 * np.cos(np.radians(lat))
     assert np.hypot(north, east).max() < 1.0

@@ -84,14 +84,9 @@ def test_every_branch_policy_lists_the_characteristic_orientation_first() -> Non
     assert determine_orientation(np.zeros(2), centroids, 0.1, "smallest-angle").chosen == (2,)
 
 
-class _FakeMatcher:
-    """Returns fixed candidates per query descriptor (keyed by its first byte)."""
-
-    def __init__(self, table: dict[int, list[Candidate]]) -> None:
-        self.table = table
-
-    def query(self, bits: np.ndarray, *, top_n: int) -> list[Candidate]:
-        return self.table[int(bits[0])][:top_n]
+def _fake_search(table: dict[int, list[Candidate]]):
+    """A search returning fixed candidates per query descriptor (keyed by its first byte)."""
+    return lambda bits: table[int(bits[0])]
 
 
 def test_best_over_orientations_keeps_each_row_once_at_its_smallest_distance() -> None:
@@ -100,9 +95,9 @@ def test_best_over_orientations_keeps_each_row_once_at_its_smallest_distance() -
 
     k0 = Keypoint(np.array([0], np.uint8), SE2(1.0, 2.0, 0.0))
     k1 = Keypoint(np.array([1], np.uint8), SE2(1.0, 2.0, 1.5))
-    matcher = _FakeMatcher(
+    search = _fake_search(
         {0: [_cand(1, 5, 40), _cand(2, 6, 45)], 1: [_cand(1, 6, 20), _cand(2, 5, 50), _cand(3, 8, 60)]}
     )
-    cands, kp = _best_over_orientations((k0, k1), matcher, 10)  # type: ignore[arg-type]
+    cands, kp = _best_over_orientations((k0, k1), search, 10)
     assert [(c.node_id, c.distance, c.rank) for c in cands] == [(6, 20, 1), (5, 40, 2), (8, 60, 3)]
     assert kp is k1  # the orientation that produced the best candidate

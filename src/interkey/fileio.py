@@ -1,4 +1,10 @@
-"""Atomic file output: a failed or interrupted run never leaves a half-written file or folder."""
+"""Atomic file output: a failed or interrupted run never leaves a half-written file or folder.
+
+Errors of the file system (permission denied, a parent that is a file, a full disk) become
+:class:`~interkey.errors.InputFileError` naming the path, so the CLI reports them in one line.
+Files and folders get the permissions an ordinary ``open`` / ``mkdir`` would give (the umask
+applies), not the private ones of :mod:`tempfile`.
+"""
 
 from __future__ import annotations
 
@@ -9,16 +15,31 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from .errors import InputFileError
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to a temporary sibling of ``path``, then rename it over ``path``."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    except OSError as exc:
+        raise InputFileError(p, f"cannot write ({exc.strerror or exc})") from exc
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, p)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise InputFileError(p, f"cannot write ({exc.strerror or exc})") from exc
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -31,21 +52,39 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 
 @contextmanager
-def atomic_dir(out_dir: str | Path) -> Iterator[Path]:
-    """Yield a temporary sibling folder to fill; on success it replaces ``out_dir`` (an existing
-    folder is swapped out and removed), on any error it is removed and ``out_dir`` is untouched."""
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+def atomic_dir(out_dir: str | Path, *, marker: str) -> Iterator[Path]:
+    """Yield a temporary sibling folder to fill; on success it replaces ``out_dir``, on any error
+    it is removed and ``out_dir`` is untouched.
+
+    An existing ``out_dir`` is replaced only when it is empty or holds ``marker`` (a file this
+    kind of output always contains, e.g. ``run.json``): a folder of other files, or a file, is
+    refused with :class:`InputFileError`, so a mistyped ``--out`` never deletes a user's data."""
+    out = Path(out_dir).resolve()
+    if out.exists() and not out.is_dir():
+        raise InputFileError(out, "exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / marker).exists():
+        raise InputFileError(
+            out, f"exists and is not an earlier output (no {marker} in it); choose another folder"
+        )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    except OSError as exc:
+        raise InputFileError(out, f"cannot write ({exc.strerror or exc})") from exc
     try:
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        os.replace(out, old)
-    os.replace(tmp, out)
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.replace(out, old)
+        os.replace(tmp, out)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise InputFileError(out, f"cannot write ({exc.strerror or exc})") from exc
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)

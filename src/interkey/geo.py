@@ -114,8 +114,8 @@ class Projection:
     """A transverse Mercator projection (WGS84, scale 1) centred on ``(lat0, lon0)`` degrees; it
     defines the metric frame G of a map and of the database built from it (x east, y north, m).
 
-    Within the few kilometres of a map the scale error is below 1e-6 and meridian convergence is
-    handled by :func:`Projection.heading`."""
+    Within the few kilometres of a map the scale error is below 1e-6; meridian convergence is
+    accounted for where headings are converted (:meth:`Georeference.poses_in`)."""
 
     lat0: float
     lon0: float
@@ -212,10 +212,16 @@ class Georeference:
             return np.atleast_1d(lat), np.atleast_1d(lon)
         raise InterkeyError(f"unknown georeference convention {self.convention!r}")
 
-    def world_to_latlon(self, xy_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 2) points in W (z = 0 in W) -> (lat, lon) degrees."""
-        xy_W = np.asarray(xy_W, dtype=float).reshape(-1, 2)
-        p = np.column_stack((xy_W, np.zeros(len(xy_W)), np.ones(len(xy_W))))
+    def world_to_latlon(self, p_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) points in W (or (N, 2), taken at z = 0 in W) -> (lat, lon) degrees.
+
+        W may be tilted against the local level frame (KITTI's W is the first scan's Velodyne
+        frame, with its roll and pitch), so a point's height in W moves it horizontally."""
+        p_W = np.asarray(p_W, dtype=float)
+        p_W = p_W.reshape(-1, p_W.shape[-1] if p_W.ndim > 1 else 2)
+        if p_W.shape[1] == 2:
+            p_W = np.column_stack((p_W, np.zeros(len(p_W))))
+        p = np.column_stack((p_W[:, :3], np.ones(len(p_W))))
         local = p @ np.asarray(self.T_local_W, dtype=float).T
         return self.local_to_latlon(local[:, :2])
 
@@ -224,9 +230,8 @@ class Georeference:
         ``projection`` (metres, radians). Yaw is the heading of the vehicle's x axis, measured in G
         by projecting a point 10 m ahead, so meridian convergence and scale are accounted for."""
         T = np.asarray(T_W_L, dtype=float).reshape(-1, 4, 4)
-        origin = T[:, :2, 3]
-        ahead = (T @ np.array([10.0, 0.0, 0.0, 1.0]))[:, :2]
-        # The ahead point is taken in W's plane: roll and pitch only shorten it, not turn it.
+        origin = T[:, :3, 3]
+        ahead = (T @ np.array([10.0, 0.0, 0.0, 1.0]))[:, :3]
         lat, lon = self.world_to_latlon(np.vstack((origin, ahead)))
         g = projection.forward(lat, lon)
         n = len(T)

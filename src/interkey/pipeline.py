@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -26,7 +27,7 @@ from .config import Config
 from .database import Database, load_database
 from .datasets.base import Sequence
 from .describe.methods import DescriptorMethod, get_method
-from .errors import InputFileError
+from .errors import InputFileError, InterkeyError
 from .fileio import atomic_dir
 from .geo import SE2, Projection
 from .lidar.accumulate import KeyframeCache, accumulate
@@ -131,7 +132,10 @@ class RunResult:
 
 def detect_queries(seq: Sequence, cfg: Config, *, progress: ProgressFn | None = None) -> list[QuerySite]:
     """Keyframe windows of ``seq`` and the intersection site detected in each (Sec. III-B)."""
-    keyframes = select_keyframes(seq.odometry, cfg.keyframes)
+    has_scan = getattr(seq, "has_scan", None)
+    # A keyframes-only export holds scans only where its own keyframe rule took one.
+    available = None if has_scan is None else np.array([has_scan(k) for k in range(len(seq))], dtype=bool)
+    keyframes = select_keyframes(seq.odometry, cfg.keyframes, available=available)
     wins = windows(keyframes, cfg.keyframes)
     cache = KeyframeCache(seq, cfg)
     out: list[QuerySite] = []
@@ -145,18 +149,43 @@ def detect_queries(seq: Sequence, cfg: Config, *, progress: ProgressFn | None = 
 
 
 def match_queries(
-    sites: list[QuerySite], db: Database, cfg: Config, *, method: DescriptorMethod | None = None
+    sites: list[QuerySite],
+    db: Database,
+    cfg: Config,
+    *,
+    method: DescriptorMethod | None = None,
+    prior_xy: np.ndarray | None = None,
 ) -> list[QueryRecord]:
-    """Describe every detected site with the database's method and retrieve the top-N candidates."""
+    """Describe every detected site with the database's method and retrieve the top-N candidates.
+
+    ``prior_xy`` (2,) metres in G: a rough position (GNSS, cellular); with
+    ``cfg.match.prior_radius_m`` set, only map keypoints within that radius are candidates."""
     method = method or get_method(db.method, cfg)
     matcher = Matcher(db, method)
-    records = []
-    for qs in sites:
-        records.append(_match_one(qs, method, matcher, cfg))
-    return records
+    if prior_xy is not None and cfg.match.prior_radius_m is None:
+        raise InterkeyError("a prior position needs match.prior_radius_m in the configuration")
+    search = _Search(
+        matcher, cfg.match.top_n, prior_xy, cfg.match.prior_radius_m if prior_xy is not None else None
+    )
+    return [_match_one(qs, method, search, cfg) for qs in sites]
 
 
-def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: Config) -> QueryRecord:
+@dataclass(frozen=True)
+class _Search:
+    """How the candidates of one query keypoint are retrieved."""
+
+    matcher: Matcher
+    top_n: int
+    prior_xy: np.ndarray | None
+    prior_radius_m: float | None
+
+    def __call__(self, bits: np.ndarray) -> list[Candidate]:
+        return self.matcher.query(
+            bits, top_n=self.top_n, prior_xy=self.prior_xy, prior_radius_m=self.prior_radius_m
+        )
+
+
+def _match_one(qs: QuerySite, method: DescriptorMethod, search: _Search, cfg: Config) -> QueryRecord:
     record = QueryRecord(
         qs.index, int(qs.window.centre), qs.available, None, None, False, (), False, None, qs.reason
     )
@@ -167,7 +196,7 @@ def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: C
     desc = method.describe(qs.site, symmetric_policy="every-branch" if every else "smallest-angle")
     if not desc.ok:
         return replace(record, reason=desc.reason)
-    cands, kp = _best_over_orientations(desc.keypoints, matcher, cfg.match.top_n)
+    cands, kp = _best_over_orientations(desc.keypoints, search, cfg.match.top_n)
     record = replace(record, T_Lc_I=qs.site.T_ref_S @ kp.pose, symmetric=kp.symmetric)
     if not cands:
         return replace(record, reason="no map keypoint in range")
@@ -178,13 +207,13 @@ def _match_one(qs: QuerySite, method: DescriptorMethod, matcher: Matcher, cfg: C
 
 
 def _best_over_orientations(
-    keypoints: tuple[Keypoint, ...], matcher: Matcher, top_n: int
+    keypoints: tuple[Keypoint, ...], search: Callable[[np.ndarray], list[Candidate]], top_n: int
 ) -> tuple[tuple[Candidate, ...], Keypoint]:
     """The top-N map keypoints over all query keypoints (one per orientation): each database row
     once, at its smallest distance to any of them; and the query keypoint of the best one."""
     best: dict[int, tuple[int, int, Candidate]] = {}
     for q, kp in enumerate(keypoints):
-        for c in matcher.query(kp.bits, top_n=top_n):
+        for c in search(kp.bits):
             if c.index not in best or c.distance < best[c.index][0]:
                 best[c.index] = (c.distance, q, c)
     ranked = sorted(best.values(), key=lambda t: (t[0], t[2].index))[:top_n]
@@ -225,10 +254,18 @@ def localize_frames(
     return poses, query_of[src]
 
 
-def run(seq: Sequence, db: Database, cfg: Config, *, progress: ProgressFn | None = None) -> RunResult:
-    """The whole localization of one sequence against one database."""
+def run(
+    seq: Sequence,
+    db: Database,
+    cfg: Config,
+    *,
+    prior_xy: np.ndarray | None = None,
+    progress: ProgressFn | None = None,
+) -> RunResult:
+    """The whole localization of one sequence against one database (``prior_xy``: see
+    :func:`match_queries`)."""
     sites = detect_queries(seq, cfg, progress=progress)
-    records = match_queries(sites, db, cfg)
+    records = match_queries(sites, db, cfg, prior_xy=prior_xy)
     poses, source = localize_frames(records, seq.odometry, cfg)
     return RunResult(tuple(records), poses, source, db.method)
 
@@ -253,7 +290,7 @@ def write_run(
     format 3x4 poses in G, one line per frame, ``nan`` where no estimate), ``trajectory.csv``
     (frame, time, x, y, lat, lon, yaw_deg, query, node_id), ``queries.jsonl`` and ``run.json``."""
     projection = db.projection
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, marker="run.json") as tmp:
         (tmp / "config.yaml").write_text(
             yaml.safe_dump(cfgmod.to_dict(cfg), sort_keys=False), encoding="utf-8"
         )
@@ -319,7 +356,8 @@ class SavedRun:
 
 
 def read_run(run_dir: str | Path, *, db: str | Path | None = None) -> SavedRun:
-    """Read a folder written by :func:`write_run`; ``db`` overrides the database it names."""
+    """Read a folder written by :func:`write_run`; ``db`` overrides the database it names (it
+    must have the same projection as the run, else the positions would mix two frames G)."""
     root = Path(run_dir)
     for name in RUN_FILES:
         if not (root / name).is_file():
@@ -331,15 +369,21 @@ def read_run(run_dir: str | Path, *, db: str | Path | None = None) -> SavedRun:
             for line in (root / "queries.jsonl").read_text(encoding="utf-8").splitlines()
             if line.strip()
         ]
-    except (ValueError, KeyError, TypeError) as exc:
+        poses = _read_kitti_poses(root / "poses.txt")
+        source = _read_sources(root / "trajectory.csv", len(poses))
+        projection = Projection.from_dict(meta["projection"])
+        db_file = db if db is not None else meta.get("database")
+        method = str(meta.get("method", ""))
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
         raise InputFileError(root, f"corrupt run folder ({exc})") from exc
-    poses = _read_kitti_poses(root / "poses.txt")
-    db_file = db if db is not None else meta.get("database")
     if not db_file:
         raise InputFileError(root / "run.json", "names no database; pass --db")
     database = load_database(db_file)
-    source = _read_sources(root / "trajectory.csv", len(poses))
-    result = RunResult(tuple(records), poses, source, str(meta.get("method", database.method)))
+    if database.projection != projection:
+        raise InputFileError(
+            db_file, f"was built on another map frame than the run {root} (projection differs)"
+        )
+    result = RunResult(tuple(records), poses, source, method or database.method)
     return SavedRun(result, database, meta)
 
 
@@ -383,6 +427,8 @@ def _read_kitti_poses(path: Path) -> np.ndarray:
         m = np.loadtxt(path, ndmin=2)
     except ValueError as exc:
         raise InputFileError(path, f"malformed pose file ({exc})") from exc
+    if m.size == 0:
+        return np.zeros((0, 3))
     if m.shape[1] != 12:
         raise InputFileError(path, f"expected 12 numbers per line, got {m.shape[1]}")
     return np.column_stack((m[:, 3], m[:, 7], np.arctan2(m[:, 4], m[:, 0])))

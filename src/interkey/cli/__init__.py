@@ -7,6 +7,8 @@ import importlib
 import logging
 import sys
 
+from rich.text import Text
+
 from ..errors import InterkeyError
 from .app import app, err_console
 
@@ -21,16 +23,26 @@ for _name in _COMMAND_MODULES:
             raise
 
 
+def _error(message: str) -> None:
+    """One line on stderr: a red ``error:`` and the message exactly as the library wrote it."""
+    err_console.print(Text.assemble(("error:", "red"), " ", message), soft_wrap=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``interkey`` script."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         app(args=argv, standalone_mode=True)
     except InterkeyError as exc:
-        err_console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        _error(str(exc))
+        sys.exit(2)
+    except OSError as exc:
+        # A file-system failure the library did not foresee is still the user's input or machine.
+        where = f"{exc.filename}: " if exc.filename else ""
+        _error(where + (exc.strerror or str(exc)))
         sys.exit(2)
     except KeyboardInterrupt:
-        err_console.print("[red]interrupted[/red]")
+        err_console.print("interrupted", style="red")
         sys.exit(130)
 
 

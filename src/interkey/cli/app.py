@@ -22,8 +22,9 @@ app = typer.Typer(
     add_completion=False,
 )
 
-console = Console()
-err_console = Console(stderr=True)
+# Markup is off: messages hold user paths, which may contain brackets rich would interpret.
+console = Console(markup=False, highlight=False)
+err_console = Console(stderr=True, markup=False, highlight=False)
 
 ConfigOption = typer.Option(
     None, "--config", help="YAML file overriding any subset of the defaults (see `interkey config dump`)."
@@ -42,7 +43,7 @@ def progress_bar(description: str, *, enabled: bool = True) -> Iterator[Progress
         yield lambda done, total: None
         return
     with Progress(
-        TextColumn("[bold]{task.description}"),
+        TextColumn("{task.description}", style="bold", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),

@@ -58,9 +58,10 @@ def evaluate(
     config: Path | None = ConfigOption,
 ) -> None:
     """Metrics, tables and plots of one localization run on a sequence with ground truth and a
-    georeference (a user's own data, a simulated drive on any map)."""
-    cfg = load_config(config)
+    georeference (a user's own data, a simulated drive on any map). The run's own config.yaml is
+    used unless --config is given."""
     saved = read_run(run_dir, db=db)
+    cfg = load_config(config if config is not None else run_dir / "config.yaml")
     seq = open_sequence(sequence, labels, odometry)
     if len(seq) != len(saved.result.poses):
         raise InterkeyError(

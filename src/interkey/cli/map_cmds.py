@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import typer
+from rich.text import Text
 
 from ..config import ROAD_PRESETS, Config
 from ..errors import ConfigError, InterkeyError
@@ -32,7 +33,7 @@ def load_map(map_path: Path, buildings: Path | None, cfg: Config) -> MapData:
     of the signature so that commands need not change when one is added. Errors are
     :class:`~interkey.errors.InterkeyError` naming the file (exit code 2 through ``main``)."""
     del cfg
-    with err_console.status(f"reading {map_path}", spinner="dots"):
+    with err_console.status(Text(f"reading {map_path}"), spinner="dots"):
         data = read_map(map_path, buildings=buildings)
     log.info(
         "%s: %d road nodes, %d road edges, %d buildings, %d areas",

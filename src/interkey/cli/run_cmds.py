@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import typer
 
-from ..database import load_database
+from ..database import Database, load_database
 from ..datasets.kitti import KittiSequence
+from ..errors import InterkeyError
 from ..pipeline import run, write_run
 from .app import ConfigOption, app, console, load_config, progress_bar
 
@@ -41,6 +43,12 @@ def localize(
     labels: Path | None = LabelsOption,
     odometry: str | None = OdometryOption,
     out: Path = typer.Option(..., "--out", help="Run folder to write.", show_default=False),
+    prior: str | None = typer.Option(
+        None,
+        "--prior",
+        help="Rough position LAT,LON (degrees; GNSS, cellular): only map intersections within "
+        "match.prior_radius_m of it are candidates.",
+    ),
     config: Path | None = ConfigOption,
 ) -> None:
     """Localize a LiDAR sequence on the map of DB: one query per keyframe window, eq. 8 for
@@ -49,8 +57,9 @@ def localize(
     cfg = load_config(config)
     database = load_database(db)
     seq = open_sequence(sequence, labels, odometry)
+    prior_xy = None if prior is None else _prior_xy(prior, database)
     with progress_bar("localizing") as progress:
-        result = run(seq, database, cfg, progress=progress)
+        result = run(seq, database, cfg, prior_xy=prior_xy, progress=progress)
     write_run(out, result, cfg, database, seq, db_path=db)
     accepted = sum(r.accepted for r in result.queries)
     localized = int((result.source >= 0).sum())
@@ -58,3 +67,14 @@ def localize(
     typer.echo(
         f"queries: {len(result.queries)}  accepted: {accepted}  localized_frames: {localized}/{len(seq)}"
     )
+
+
+def _prior_xy(text: str, database: Database) -> np.ndarray:
+    """``"LAT,LON"`` -> (2,) metres in the database's frame G."""
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise InterkeyError(f"--prior: expected LAT,LON in degrees, got {text!r}") from exc
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise InterkeyError(f"--prior: {text!r} is not a latitude,longitude pair")
+    return database.projection.forward(np.array([lat]), np.array([lon]))[0]

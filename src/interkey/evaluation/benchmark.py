@@ -244,6 +244,7 @@ def write_report(
     }
     summary["config"] = cfgmod.to_dict(cfg)
     report.write_results_json(out / "results.json", summary)
+    atomic_write_text(out / "config.yaml", cfgmod.dump_yaml(cfg))
     atomic_write_text(out / "tables.md", render_tables(summary, label=label))
     for s, by_method in runs.items():
         _plot_sequence(out, s, by_method, bundles[s])

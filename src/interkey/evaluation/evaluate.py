@@ -7,7 +7,8 @@ database's frame G through the sequence's georeference. Which queries count:
   was matched); windows without a detection are not queries. Recall@TopN is reported over these.
 * ``queries_near`` -- the subset whose refined position (moved to G with the ground truth) lies
   within ``evaluation.true_match_m`` of some map intersection's refined keypoint position (the
-  positions a retrieval returns, so exactly the queries that can be true at all). Recall@TopN over them is reported as ``recall_near_top*``.
+  positions a retrieval returns, so exactly the queries that can be true at all). Recall@TopN
+  over them is reported as ``recall_near_top*``.
 """
 
 from __future__ import annotations

@@ -84,6 +84,10 @@ def write_scan(scan: Scan, velodyne: Path, labels: Path) -> None:
     np.ascontiguousarray(scan.labels, dtype=np.uint32).tofile(labels)
 
 
+EXPORT_MARKER = "interkey_export.json"
+"""Written into every exported folder; only a folder holding it is ever replaced by an export."""
+
+
 def write_kitti(
     seq: Sequence,
     out_dir: str | Path,
@@ -100,7 +104,8 @@ def write_kitti(
         :class:`~interkey.datasets.sim.SimulatedSequence`); ``poses.txt`` and ``georef.json`` are
         written only where it has ground truth and a georeference.
     out_dir
-        The sequence folder to create (replaced if it exists).
+        The sequence folder to create; an earlier export there (it holds
+        :data:`EXPORT_MARKER`) is replaced, any other non-empty folder is refused.
     keyframes
         Frame indices whose scans are written; ``None``: every frame.
     progress
@@ -117,7 +122,11 @@ def write_kitti(
             f"keyframe {int(frames[0] if frames[0] < 0 else frames[-1])} out of range for {n} frames"
         )
     out_dir = Path(out_dir)
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, marker=EXPORT_MARKER) as tmp:
+        (tmp / EXPORT_MARKER).write_text(
+            json.dumps({"sequence": seq.name, "frames": n, "scans": len(frames)}, indent=2) + "\n",
+            encoding="utf-8",
+        )
         (tmp / "velodyne").mkdir()
         (tmp / "labels").mkdir()
         (tmp / "calib.txt").write_text(calib_text(), encoding="utf-8")

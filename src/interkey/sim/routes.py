@@ -110,7 +110,7 @@ _CSV_NAMES = {
     "time": ("time", "t", "timestamp", "time_s"),
     "lat": ("lat", "latitude"),
     "lon": ("lon", "lng", "longitude"),
-    "yaw": ("yaw", "heading", "yaw_deg"),
+    "yaw": ("yaw", "yaw_deg"),
 }
 
 
@@ -120,7 +120,7 @@ def csv_route(path: Path, projection: Projection) -> tuple[np.ndarray, np.ndarra
     ``time`` in seconds (strictly increasing; any origin), ``lat``/``lon`` WGS84 degrees, ``yaw``
     degrees counter-clockwise from east (0 = driving east, 90 = north; *not* a compass heading).
     An optional header row names the columns (``time|t|timestamp``, ``lat|latitude``,
-    ``lon|lng|longitude``, ``yaw|heading``) in any order; without one the order is time, lat, lon,
+    ``lon|lng|longitude``, ``yaw|yaw_deg``) in any order; without one the order is time, lat, lon,
     yaw. Returns (N, 3) float64 planar poses in G of ``projection`` (the yaw turned by the
     projection's meridian convergence) and (N,) float64 seconds since the first row."""
     path = Path(path)
