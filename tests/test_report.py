@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from interkey.errors import InputFileError, InterkeyError
+from interkey.errors import InputFileError
 from interkey.evaluation import published, report
 from interkey.evaluation.metrics import LocalizationResult, matching_result
 
@@ -167,7 +167,7 @@ def test_write_results_json_failures_leave_the_old_file(tmp_path):
     assert path.read_text() == '{"old": 1}'
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    with pytest.raises(InterkeyError, match="cannot write results"):
+    with pytest.raises(InputFileError, match="cannot write"):
         report.write_results_json(blocker / "results.json", {})
     with pytest.raises(InputFileError, match="not valid JSON"):
         report.read_results_json(blocker)

@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import InputFileError, InterkeyError
+from ..errors import InputFileError
 from ..fileio import atomic_write_text
 from . import metrics, published
 from .published import PUBLISHED_LABEL, display_name
@@ -325,13 +325,10 @@ def _key(k: Any) -> str:
 
 def write_results_json(path: str | Path, results: Any) -> Path:
     """Write ``results`` (see :func:`to_jsonable`) as indented JSON, atomically (a temporary file in
-    the same folder, then a rename). Raises :class:`InterkeyError` naming the file when it cannot be
-    written. Returns the path."""
+    the same folder, then a rename). Raises :class:`InputFileError` naming the file when it cannot
+    be written. Returns the path."""
     text = json.dumps(to_jsonable(results), indent=2, allow_nan=False) + "\n"
-    try:
-        return atomic_write_text(path, text)
-    except OSError as exc:
-        raise InterkeyError(f"{path}: cannot write results ({exc.strerror or exc})") from exc
+    return atomic_write_text(path, text)
 
 
 def read_results_json(path: str | Path) -> Any:
