@@ -3,7 +3,8 @@
 A drive through the embedded town is simulated first (not timed) and its keyframe scans held in
 memory, so the numbers are those of a system that receives scans from a sensor: for each window,
 accumulate (one new keyframe enters the cache, as in steady state), imprint (rasterise, close /
-open, thin, prune), detect, describe, query (top-10 against the town's database).
+open, thin, prune), detect, describe (every branch orientation, the default), query (top-10 over
+the orientations against the town's database).
 
     python -m benchmarks.bench_pipeline [--length 1500] [--seed 0]
 
@@ -33,6 +34,7 @@ from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
 from interkey.match import Matcher
 from interkey.osm.read import read_map
+from interkey.pipeline import _best_over_orientations
 from interkey.sim.town import write_town
 
 
@@ -78,6 +80,9 @@ def main() -> None:
     db = build_database(data, cfg)
     method = get_method("interkey", cfg)
     matcher = Matcher(db, method)
+    # As the pipeline does: the query in every branch orientation (or eq. 6's only), top-10 over all.
+    policy = "every-branch" if cfg.match.query_orientations == "every-branch" else "smallest-angle"
+    search = lambda bits: matcher.query(bits, top_n=cfg.match.top_n)  # noqa: E731
     sim = SimulatedSequence.random(data, args.length, cfg.sim)
     keyframes = select_keyframes(sim.odometry, cfg.keyframes)
     seq = _Recorded(sim, keyframes)
@@ -90,11 +95,12 @@ def main() -> None:
         imprints = _timed(lambda c=cloud: make_imprints(c, cfg), stages["imprint"])
         site = site_from(_timed(lambda i=imprints: detect(i, cfg), stages["detect"]))
         if site is not None:
-            desc = _timed(
-                lambda s=site: method.describe(s, symmetric_policy="smallest-angle"), stages["describe"]
-            )
+            desc = _timed(lambda s=site: method.describe(s, symmetric_policy=policy), stages["describe"])
             if desc.ok:
-                _timed(lambda d=desc: matcher.query(d.keypoints[0].bits, top_n=10), stages["query"])
+                _timed(
+                    lambda d=desc: _best_over_orientations(d.keypoints, search, cfg.match.top_n),
+                    stages["query"],
+                )
         totals.append(sum(v[-1] for k, v in stages.items() if len(v) > before[k]))
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one thread used")
     print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")
