@@ -35,6 +35,7 @@ from ..progress import ProgressFn
 from ..types import MapData
 from . import metrics, plots, report
 from .evaluate import SequenceEvaluation, evaluate_run
+from .published import display_name
 
 log = logging.getLogger(__name__)
 
@@ -205,8 +206,7 @@ def summarize(runs: dict[str, dict[str, MethodRun]], intersections: dict[str, in
 
 def render_tables(summary: dict[str, object], *, fmt: report.Format = "markdown", label: str) -> str:
     """Tables III, IV and I of a summary, ours beside the published numbers."""
-    # The paper's tables key methods in snake case ("scan_context"); the CLI's names are kebab.
-    methods: dict = {m.replace("-", "_"): v for m, v in summary["methods"].items()}  # type: ignore[attr-defined]
+    methods: dict = {_key(m): v for m, v in summary["methods"].items()}  # type: ignore[attr-defined]
     matching = {m: v["average"] for m, v in methods.items()}
     by_seq: dict[str, dict[str, dict]] = {}
     for m, v in methods.items():
@@ -274,7 +274,7 @@ def _plot_sequence(out: Path, seq: str, by_method: dict[str, MethodRun], bundle:
             gt_xy=ev.gt_xy,
             est_xy=ev.est_xy,
             errors=ev.errors,
-            title=f"{seq} · {m}: position error per frame",
+            title=f"{seq} · {display_name(_key(m))}: position error per frame",
         )
         plots.plot_matches(
             out / f"matches_{seq}_{name}.png",
@@ -284,14 +284,20 @@ def _plot_sequence(out: Path, seq: str, by_method: dict[str, MethodRun], bundle:
             match_xy_G=ev.top1_xy,
             is_true=ev.top1_true,
             map_xy_G=bundle.intersections_xy,
-            title=f"{seq} · {m}: Top-1 matches",
+            title=f"{seq} · {display_name(_key(m))}: Top-1 matches",
         )
     plots.plot_curves(
         out / f"curves_{seq}.png",
-        recall_topn_by_method={m: mr.evaluation.recall_topn for m, mr in by_method.items()},
-        pr_by_method={m: mr.evaluation.pr for m, mr in by_method.items()},
+        recall_topn_by_method={_key(m): mr.evaluation.recall_topn for m, mr in by_method.items()},
+        pr_by_method={_key(m): mr.evaluation.pr for m, mr in by_method.items()},
         title=f"{seq}: Recall@TopN and precision-recall",
     )
+
+
+def _key(method: str) -> str:
+    """The paper's tables and figures key methods in snake case ("scan_context"); the CLI's
+    method names are kebab case ("scan-context")."""
+    return method.replace("-", "_")
 
 
 def _inside(bounds: tuple[float, float, float, float], lo: np.ndarray, hi: np.ndarray) -> bool:
