@@ -27,6 +27,7 @@ lint: $(STAMP)
 
 # Speed measurements (medians, one core); each script prints the machine it ran on.
 bench: $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[test,bench]'
 	$(BIN)/python -m benchmarks.bench_imprints
 	$(BIN)/python -m benchmarks.bench_describe
 	$(BIN)/python -m benchmarks.bench_match
