@@ -17,6 +17,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -164,28 +165,20 @@ def match_queries(
     matcher = Matcher(db, method)
     if prior_xy is not None and cfg.match.prior_radius_m is None:
         raise InterkeyError("a prior position needs match.prior_radius_m in the configuration")
-    search = _Search(
-        matcher, cfg.match.top_n, prior_xy, cfg.match.prior_radius_m if prior_xy is not None else None
+    search = partial(
+        matcher.query,
+        top_n=cfg.match.top_n,
+        prior_xy=prior_xy,
+        prior_radius_m=cfg.match.prior_radius_m if prior_xy is not None else None,
     )
     return [_match_one(qs, method, search, cfg) for qs in sites]
 
 
-@dataclass(frozen=True)
-class _Search:
-    """How the candidates of one query keypoint are retrieved."""
-
-    matcher: Matcher
-    top_n: int
-    prior_xy: np.ndarray | None
-    prior_radius_m: float | None
-
-    def __call__(self, bits: np.ndarray) -> list[Candidate]:
-        return self.matcher.query(
-            bits, top_n=self.top_n, prior_xy=self.prior_xy, prior_radius_m=self.prior_radius_m
-        )
+Search = Callable[[np.ndarray], list[Candidate]]
+"""The candidates of one query keypoint's bits (the matcher with the run's options bound)."""
 
 
-def _match_one(qs: QuerySite, method: DescriptorMethod, search: _Search, cfg: Config) -> QueryRecord:
+def _match_one(qs: QuerySite, method: DescriptorMethod, search: Search, cfg: Config) -> QueryRecord:
     record = QueryRecord(
         qs.index, int(qs.window.centre), qs.available, None, None, False, (), False, None, qs.reason
     )
@@ -207,7 +200,7 @@ def _match_one(qs: QuerySite, method: DescriptorMethod, search: _Search, cfg: Co
 
 
 def _best_over_orientations(
-    keypoints: tuple[Keypoint, ...], search: Callable[[np.ndarray], list[Candidate]], top_n: int
+    keypoints: tuple[Keypoint, ...], search: Search, top_n: int
 ) -> tuple[tuple[Candidate, ...], Keypoint]:
     """The top-N map keypoints over all query keypoints (one per orientation): each database row
     once, at its smallest distance to any of them; and the query keypoint of the best one."""

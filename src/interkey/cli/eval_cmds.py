@@ -80,8 +80,7 @@ def evaluate(
         descriptor_bytes=saved.database.nbytes,
     )
     runs = {seq.name: {saved.result.method: bm.MethodRun(saved.result, ev)}}
-    summary = bm.write_report(out, runs, {seq.name: bundle}, {seq.name: len(bundle.intersections_xy)}, cfg,
-                              label=f"run {run_dir.name}")  # fmt: skip
+    summary = bm.write_report(out, runs, {seq.name: bundle}, cfg, label=f"run {run_dir.name}")
     _print_tables(summary, f"run {run_dir.name}")
     console.print(f"report written to {out}")
 
@@ -127,11 +126,8 @@ def benchmark(
             highlight=False,
         )
     wall = time.perf_counter() - start
-    intersections = {s: len(bundles[s].intersections_xy) for s in names}
     label = "simulated LiDAR, real OSM + KITTI poses"
-    summary = bm.write_report(
-        out, runs, bundles, intersections, cfg, label=label, extra={"wall_s": round(wall, 1)}
-    )
+    summary = bm.write_report(out, runs, bundles, cfg, label=label, extra={"wall_s": round(wall, 1)})
     _print_tables(summary, label)
     console.print(
         f"benchmark of {len(names)} sequences in {bm.format_seconds(wall)}; report written to {out}"
@@ -172,7 +168,7 @@ def demo(
     )
     label = f"simulated drive, town seed {seed}"
     summary = bm.write_report(
-        out / "report", {seq.name: runs}, {seq.name: bundle}, {seq.name: len(bundle.intersections_xy)}, cfg,
+        out / "report", {seq.name: runs}, {seq.name: bundle}, cfg,
         label=label, extra={"wall_s": round(time.perf_counter() - start, 1)},
     )  # fmt: skip
     _print_tables(summary, label)

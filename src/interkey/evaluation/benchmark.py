@@ -224,7 +224,6 @@ def write_report(
     out_dir: str | Path,
     runs: dict[str, dict[str, MethodRun]],
     bundles: dict[str, MapBundle],
-    intersections: dict[str, int],
     cfg: Config,
     *,
     label: str,
@@ -232,10 +231,11 @@ def write_report(
 ) -> dict[str, object]:
     """Write ``results.json``, ``tables.md``, ``config.yaml`` and the plots into ``out_dir``.
 
-    ``bundles`` maps each sequence to the map it ran on (for the map plots). Returns the summary."""
+    ``bundles`` maps each sequence to the map it ran on (its intersection count for Table I, its
+    roads and buildings for the map plots). Returns the summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarize(runs, intersections)
+    summary = summarize(runs, {s: len(bundles[s].intersections_xy) for s in runs})
     summary["meta"] = {
         "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "commit": _git_commit(),
@@ -266,7 +266,7 @@ def _plot_sequence(out: Path, seq: str, by_method: dict[str, MethodRun], bundle:
     buildings = [p for p in buildings if _inside(p.bounds, lo, hi)]
     for m, mr in by_method.items():
         ev = mr.evaluation
-        name = m.replace("-", "_")
+        name, title = _key(m), display_name(_key(m))
         plots.plot_localization(
             out / f"localization_{seq}_{name}.png",
             road_segments_G=segments,
@@ -274,7 +274,7 @@ def _plot_sequence(out: Path, seq: str, by_method: dict[str, MethodRun], bundle:
             gt_xy=ev.gt_xy,
             est_xy=ev.est_xy,
             errors=ev.errors,
-            title=f"{seq} · {display_name(_key(m))}: position error per frame",
+            title=f"{seq} · {title}: position error per frame",
         )
         plots.plot_matches(
             out / f"matches_{seq}_{name}.png",
@@ -284,7 +284,7 @@ def _plot_sequence(out: Path, seq: str, by_method: dict[str, MethodRun], bundle:
             match_xy_G=ev.top1_xy,
             is_true=ev.top1_true,
             map_xy_G=bundle.intersections_xy,
-            title=f"{seq} · {display_name(_key(m))}: Top-1 matches",
+            title=f"{seq} · {title}: Top-1 matches",
         )
     plots.plot_curves(
         out / f"curves_{seq}.png",
