@@ -22,10 +22,11 @@ import numpy as np
 from interkey.config import Config
 from interkey.database import Database
 from interkey.describe.methods import HammingIndex, get_method
-from interkey.geo import Projection
 from interkey.match import Matcher, _top_n
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from synthetic import keypoint_database
 from timing import median_ms
 
 
@@ -35,21 +36,12 @@ def random_database(n: int, method: str, seed: int = 0) -> Database:
     nbytes = get_method(method, cfg).nbytes
     rng = np.random.default_rng(seed)
     xy = rng.uniform(-5000, 5000, (n, 2))
-    return Database(
-        method=method,
-        node_id=np.arange(n, dtype=np.int64),
+    return keypoint_database(
+        rng.integers(0, 256, (n, nbytes), dtype=np.uint8),
         xy=xy,
-        latlon=np.zeros((n, 2)),
         yaw=rng.uniform(-np.pi, np.pi, n),
-        bits=rng.integers(0, 256, (n, nbytes), dtype=np.uint8),
-        symmetric=np.zeros(n, bool),
-        site_node_id=np.arange(n, dtype=np.int64),
-        site_xy=xy,
-        site_keypoints=np.ones(n, np.int32),
-        site_branches=np.full(n, 3, np.int32),
-        site_reason=np.full(n, "", dtype="<U1"),
-        projection=Projection(49.0, 8.4),
-        config={},
+        node_ids=np.arange(n),
+        method=method,
         source="random",
     )
 

@@ -20,7 +20,8 @@ import cv2
 import numpy as np
 
 from interkey.config import ImageConfig
-from interkey.geo import SE2, metric_to_pixel
+from interkey.database import Database
+from interkey.geo import SE2, Projection, metric_to_pixel
 from interkey.types import Modality, Site
 
 SMALL_IMAGE = ImageConfig(size_m=60.0, resolution=0.2)
@@ -187,3 +188,34 @@ def write_tiny_map(folder, *, name: str = "tiny") -> tuple:
     roads.write_text(json.dumps({"type": "FeatureCollection", "features": features}), encoding="utf-8")
     bld.write_text(json.dumps({"type": "FeatureCollection", "features": buildings}), encoding="utf-8")
     return roads, bld, np.array([[0.0, 0.0], [0.0, 100.0], [120.0, 0.0], [120.0, 100.0]])
+
+
+def keypoint_database(
+    bits: np.ndarray,
+    *,
+    xy: np.ndarray,
+    yaw: np.ndarray,
+    node_ids: np.ndarray,
+    method: str = "interkey",
+    source: str = "test",
+) -> Database:
+    """A database of one keypoint per intersection from given arrays: ``bits`` (N, nbytes) uint8,
+    ``xy`` (N, 2) metres in G, ``yaw`` (N,) radians, ``node_ids`` (N,) int64."""
+    n = len(bits)
+    return Database(
+        method=method,
+        node_id=np.asarray(node_ids, dtype=np.int64),
+        xy=xy,
+        latlon=np.zeros((n, 2)),
+        yaw=np.asarray(yaw, dtype=float),
+        bits=bits,
+        symmetric=np.zeros(n, bool),
+        site_node_id=np.asarray(node_ids, dtype=np.int64),
+        site_xy=xy,
+        site_keypoints=np.ones(n, np.int32),
+        site_branches=np.full(n, 3, np.int32),
+        site_reason=np.full(n, "", dtype="<U1"),
+        projection=Projection(49.0, 8.4),
+        config={},
+        source=source,
+    )

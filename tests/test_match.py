@@ -11,29 +11,19 @@ from interkey.config import Config
 from interkey.database import Database
 from interkey.describe.methods import HammingIndex, get_method
 from interkey.errors import DatabaseError, InterkeyError
-from interkey.geo import Projection
 from interkey.match import Candidate, Matcher, accept
+from synthetic import keypoint_database
 
 
 def _db(bits: np.ndarray, method: str = "interkey", xy: np.ndarray | None = None, yaw=None) -> Database:
     n = len(bits)
     xy = np.column_stack((np.arange(n, dtype=float) * 10.0, np.zeros(n))) if xy is None else xy
-    return Database(
-        method=method,
-        node_id=np.arange(100, 100 + n, dtype=np.int64),
+    return keypoint_database(
+        bits,
         xy=xy,
-        latlon=np.zeros((n, 2)),
-        yaw=np.zeros(n) if yaw is None else np.asarray(yaw, dtype=float),
-        bits=bits,
-        symmetric=np.zeros(n, bool),
-        site_node_id=np.arange(100, 100 + n, dtype=np.int64),
-        site_xy=xy,
-        site_keypoints=np.ones(n, np.int32),
-        site_branches=np.full(n, 3, np.int32),
-        site_reason=np.full(n, "", dtype="<U1"),
-        projection=Projection(49.0, 8.4),
-        config={},
-        source="test",
+        yaw=np.zeros(n) if yaw is None else yaw,
+        node_ids=np.arange(100, 100 + n),
+        method=method,
     )
 
 
