@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -68,3 +69,18 @@ def test_a_perfect_plus_gives_four_keypoints_for_the_map_and_one_for_lidar():
     t = describe(synthetic_site(np.radians([0, 90, 180]), image=SMALL_IMAGE), SMALL)
     assert len(t.keypoints) == 1 and not t.keypoints[0].symmetric
     assert math.degrees(t.keypoints[0].pose.yaw) == pytest.approx(90.0, abs=1.0)
+
+
+def test_map_keypoints_in_every_branch_orientation():
+    # describe.map_orientations: every-branch gives an asymmetric map site one keypoint per
+    # branch, the characteristic one (eq. 6's, 90 degrees) first; LiDAR sites are not affected.
+    every = dataclasses.replace(SMALL, map_orientations="every-branch")
+    t = synthetic_site(np.radians([0, 90, 180]), image=SMALL_IMAGE)
+    d = describe(t, every)
+    yaws = [round(math.degrees(k.pose.yaw)) % 360 for k in d.keypoints]
+    assert yaws[0] == 90 and sorted(yaws) == [0, 90, 180]
+    assert not any(k.symmetric for k in d.keypoints)
+    paper = describe(t, SMALL).keypoints[0]
+    assert np.array_equal(d.keypoints[0].bits, paper.bits)  # the paper's keypoint is among them
+    lidar = synthetic_site(np.radians([0, 90, 180]), image=SMALL_IMAGE, modality="lidar")
+    assert len(describe(lidar, every).keypoints) == 1

@@ -3,12 +3,14 @@ benchmark's seed options."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 
 from clihelp import run_cli_capture
 from interkey.cli.eval_cmds import parse_seeds, worker_count
+from interkey.config import Config, MatchConfig, SimConfig
 from interkey.errors import InterkeyError
 from interkey.evaluation import report
 from interkey.evaluation.accuracy import chance_levels, method_label
@@ -42,10 +44,22 @@ def test_aggregate_keeps_the_shape_and_adds_std_beside_every_figure():
 
 def test_map_jobs_runs_in_order_here_and_on_workers():
     assert map_jobs(pow, [2, 3, 4], workers=1, shared={"exp": 3}) == [8, 27, 64]
+    # On workers, with configuration dataclasses as jobs, shared values and results (Dask looks
+    # into dataclasses and dicts it is handed; the shared values must arrive as they were).
     done = []
-    out = map_jobs(pow, [2, 3, 4], workers=2, shared={"exp": 2}, progress=lambda d, t: done.append((d, t)))
-    assert out == [4, 9, 16]
-    assert done[-1] == (3, 3)
+    jobs = [Config(), Config().replace(sim=SimConfig(seed=5))]
+    shared = {"match": MatchConfig(threshold=7), "lidar": Config().lidar}
+    out = map_jobs(
+        dataclasses.replace, jobs, workers=2, shared=shared, progress=lambda d, t: done.append((d, t))
+    )
+    assert [c.match.threshold for c in out] == [7, 7] and [c.sim.seed for c in out] == [0, 5]
+    assert all(isinstance(c, Config) for c in out) and done[-1] == (2, 2)
+    # Two shared dicts with the same keys stay apart (Dask keys scattered dicts by their keys).
+    by_seq = {"07": {"interkey": {"recall_5m": 0.25, "frames": 10}}}
+    shared2 = {"names": {"interkey": "X"}, "averages": {"interkey": {"recall_5m": 0.5}}, "radii": (5.0,)}
+    here = map_jobs(report.table_localization, [by_seq, by_seq], workers=1, shared=shared2)
+    there = map_jobs(report.table_localization, [by_seq, by_seq], workers=2, shared=shared2)
+    assert there == here and "| X | this run | 5 m | 25.00 |" in here[0] and "| 50.00 |" in here[0]
 
 
 def test_seed_and_worker_options():

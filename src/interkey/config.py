@@ -193,6 +193,13 @@ class DescribeConfig(_Section):
         min=0.0,
         max=100.0,
     )
+    map_orientations: str = _f(
+        "characteristic",
+        "characteristic: a map intersection gets a keypoint in eq. 6's orientation (every branch when "
+        "symmetric), as in the paper; every-branch: one keypoint per branch orientation, so that a "
+        "query can match in whichever branch both modalities draw alike",
+        choices=("characteristic", "every-branch"),
+    )
     cell_alignment: str = _f(
         "centred",
         "centred: the first cell of every ring is centred on the characteristic orientation; "

@@ -123,7 +123,7 @@ class InterKeyMethod(_Base):
         self.nbytes = n_bytes(interkey_cells_per_ring(cfg.describe.rings, cfg.describe.base_cells))
 
     def describe(self, site: Site, *, symmetric_policy: SymmetricPolicy | None = None) -> Description:
-        policy = default_policy(site) if symmetric_policy is None else symmetric_policy
+        policy = default_policy(site, self.cfg.describe) if symmetric_policy is None else symmetric_policy
         return describe_mitigated(
             self._mitigate(site, self.cfg.describe.outer_radius_m), self.cfg.describe, policy
         )
@@ -170,7 +170,7 @@ class BriskMethod(_Base):
         mit = self._mitigate(site, brisk.pattern_extent_m(self.cfg.baselines.brisk_radius_m))
         if self.cfg.baselines.brisk_orientation == "gradient" or not mit.ok or mit.refined is None:
             return brisk.describe_mitigated(mit, self.cfg.baselines)
-        policy = default_policy(site) if symmetric_policy is None else symmetric_policy
+        policy = default_policy(site, self.cfg.describe) if symmetric_policy is None else symmetric_policy
         ori = determine_orientation(mit.refined, mit.centroids, self.cfg.describe.symmetry_threshold, policy)
         angles, sym = ori.angles, ori.symmetric
         return brisk.describe_mitigated(mit, self.cfg.baselines, orientations=angles, symmetric=sym)

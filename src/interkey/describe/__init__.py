@@ -25,9 +25,12 @@ from .orient import POLICIES, Orientation, SymmetricPolicy, determine_orientatio
 from .pattern import encode, set_pixel_offsets
 
 
-def default_policy(site: Site) -> SymmetricPolicy:
-    """The paper's symmetric rule for a site: ``"all"`` for the map, ``"smallest-angle"`` for LiDAR."""
-    return "all" if site.modality == "map" else "smallest-angle"
+def default_policy(site: Site, cfg: DescribeConfig | None = None) -> SymmetricPolicy:
+    """The symmetric rule for a site: ``"all"`` for the map (the paper; ``"every-branch"`` with
+    ``cfg.map_orientations: every-branch``), ``"smallest-angle"`` for LiDAR."""
+    if site.modality != "map":
+        return "smallest-angle"
+    return "every-branch" if cfg is not None and cfg.map_orientations == "every-branch" else "all"
 
 
 def describe(
@@ -40,7 +43,7 @@ def describe(
     in the site's frame S (metres, radians). A symmetric map site gives one keypoint per branch.
     A site with an empty road imprint or fewer than two branches gives no keypoint and a
     ``reason`` (:data:`REASON_EMPTY`, :data:`REASON_FEW_BRANCHES`)."""
-    policy = default_policy(site) if symmetric_policy is None else symmetric_policy
+    policy = default_policy(site, cfg) if symmetric_policy is None else symmetric_policy
     if policy not in POLICIES:
         raise InterkeyError(f"unknown symmetric policy {policy!r} (known: {', '.join(POLICIES)})")
     mit = mitigate_site(site, cfg)

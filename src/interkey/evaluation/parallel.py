@@ -53,8 +53,10 @@ def map_jobs(
     )
     try:
         with Client(cluster) as client:
-            scattered = {k: client.scatter(v, broadcast=True) for k, v in shared.items()}
-            futures = [client.submit(fn, job, pure=False, **scattered) for job in jobs]
+            # One opaque object: Dask looks into dicts, lists and dataclasses it is given (a
+            # scattered dict becomes a dict of futures), so the shared values travel wrapped.
+            [held] = client.scatter([_Shared(shared)], broadcast=True)
+            futures = [client.submit(_call, fn, job, held, pure=False) for job in jobs]
             index = {f.key: i for i, f in enumerate(futures)}
             results: list[Any] = [None] * len(jobs)
             for done, fut in enumerate(as_completed(futures), start=1):
@@ -64,6 +66,17 @@ def map_jobs(
             return results
     finally:
         cluster.close()
+
+
+class _Shared:
+    """The keyword arguments every job gets, as one object (see :func:`map_jobs`)."""
+
+    def __init__(self, values: dict[str, Any]) -> None:
+        self.values = values
+
+
+def _call(fn: Callable[..., R], job: Any, shared: _Shared) -> R:
+    return fn(job, **shared.values)
 
 
 __all__ = ["map_jobs"]
