@@ -202,9 +202,22 @@ def render(results: Mapping[str, Any], methods: tuple[str, ...]) -> str:
                 *(report.pct(a.get(k)) for k in ("recall_2m", "recall_5m", "recall_10m")),
                 _delta(a.get("recall_top1"), ref.get("recall_top1")),
                 _delta(a.get("recall_5m"), ref.get("recall_5m")),
+                str(int(a.get("queries", 0))),
             ])  # fmt: skip
-    header = ["variant", "method", "Top 1", "Top 5", "Top 10", "2 m", "5 m", "10 m", "Δ Top 1", "Δ 5 m"]
-    return report.render_table(header, rows, align="ll" + "r" * 8)
+    header = [
+        "variant",
+        "method",
+        "Top 1",
+        "Top 5",
+        "Top 10",
+        "2 m",
+        "5 m",
+        "10 m",
+        "Δ Top 1",
+        "Δ 5 m",
+        "queries",
+    ]
+    return report.render_table(header, rows, align="ll" + "r" * 9)
 
 
 def _delta(v: float | None, ref: float | None) -> str:
