@@ -45,7 +45,7 @@ def test_all_methods_get_the_same_refined_point_and_reasons():
     refined = []
     for name in METHODS:
         m = get_method(name, SMALL_CFG)
-        d = m.describe(site)
+        d = m.describe(site, symmetric_policy="all")  # the paper's map rule: one keypoint here
         assert d.ok and len(d.keypoints) == 1
         assert d.keypoints[0].bits.shape == (m.nbytes,) and d.keypoints[0].bits.dtype == np.uint8
         refined.append(d.refined)

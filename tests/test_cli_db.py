@@ -28,7 +28,7 @@ def test_build_db_and_info(tiny, tmp_path, capsys):
     assert db_path.is_file() and f"wrote {db_path}" in out
     info = _info(out)
     assert info["method"] == "interkey" and info["intersections"] == "4" and info["descriptor_bytes"] == "36"
-    assert info["keypoints"] == "13"  # three symmetric four-way junctions x 4 + one T
+    assert info["keypoints"] == "15"  # one per branch: three four-way junctions x 4 + one T x 3
     code, out, _ = _run(["db", "info", str(db_path)], capsys)
     assert code == 0
     info = _info(out)
@@ -37,7 +37,7 @@ def test_build_db_and_info(tiny, tmp_path, capsys):
         assert key in info
     assert info["symmetric_share"] == "0.750" and info["no_keypoint"] == "0 (none)"
     db = load_database(db_path)
-    assert db.config["roads"]["preset"] == "paper" and len(db) == 13
+    assert db.config["roads"]["preset"] == "paper" and len(db) == 15
 
 
 def test_build_db_with_a_baseline_and_options(tiny, tmp_path, capsys):
@@ -99,7 +99,7 @@ def test_db_export_writes_rfc7946_keypoints(tiny, tmp_path, capsys):
     out = tmp_path / "keypoints.geojson"
     code, stdout, err = _run(["db", "export", str(db_path), "--geojson", str(out)], capsys)
     assert code == 0, err
-    assert f"wrote {out}: 13 keypoints, 0 intersections without one" in stdout
+    assert f"wrote {out}: 15 keypoints, 0 intersections without one" in stdout
     db = load_database(db_path)
     points = kinds(read_rfc7946(out), "keypoint")
     assert [p["properties"]["node_id"] for p in points] == db.node_id.tolist()

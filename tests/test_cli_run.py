@@ -307,7 +307,7 @@ def test_query_refuses_frames_without_scans(drive: dict[str, Path], capsys) -> N
 def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> None:
     # KITTI 00 frames 0-2 (SOURCES.md section 11) against the KITTI 00 OSM map: the folder has no
     # odometry.txt, so the ground truth is used (and said); the junction under the vehicle is
-    # detected (the footprint fill), and the truth lines are printed.
+    # detected (the footprint fill) and retrieved.
     db = tmp_path / "kitti00.db"
     roads = shared_data / "osm" / "osm_context_geojson" / "kitti00_roads.geojson"
     assert run_cli(["build-db", roads, "-o", db]) == 0
@@ -320,8 +320,10 @@ def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> 
     assert "using the ground truth as odometry" in lines["odometry"]
     x, y = (float(v.split()[1]) for v in lines["detected"].split(",")[:2])
     assert np.hypot(x, y) < 5.0
-    assert lines["true_rank"] == "none" or int(lines["true_rank"]) >= 1
-    assert float(lines["position_error_m"]) >= 0.0
+    # The map keypoint of the branch that OSM and the scans draw alike (describe.map_orientations:
+    # every-branch, chosen on town drives) ranks the junction first, 1.7 m from the truth.
+    assert lines["true_rank"] == "1"
+    assert float(lines["position_error_m"]) < 3.0
     assert picture.is_file()
 
 

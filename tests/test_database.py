@@ -11,7 +11,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from interkey.config import BaselinesConfig, Config
+from interkey.config import BaselinesConfig, Config, DescribeConfig
 from interkey.database import (
     SCHEMA_VERSION,
     Database,
@@ -54,11 +54,12 @@ def db() -> Database:
 def test_build(db: Database):
     assert db.method == "interkey" and db.nbytes == 36
     assert db.site_node_id.tolist() == list(SHAPES)
-    assert db.site_keypoints.tolist() == [1, 4, 1, 0, 1]
+    # One keypoint per branch orientation (describe.map_orientations: every-branch).
+    assert db.site_keypoints.tolist() == [3, 4, 3, 0, 3]
     assert db.site_reason.tolist() == ["", "", "", "fewer than two branches", ""]
-    assert len(db) == 7 and db.bits.shape == (7, 36) and db.bits.dtype == np.uint8
-    assert db.node_id.tolist() == [11, 12, 12, 12, 12, 13, 15]
-    assert db.symmetric.tolist() == [False, True, True, True, True, False, False]
+    assert len(db) == 13 and db.bits.shape == (13, 36) and db.bits.dtype == np.uint8
+    assert db.node_id.tolist() == [11] * 3 + [12] * 4 + [13] * 3 + [15] * 3
+    assert db.symmetric.tolist() == [False] * 3 + [True] * 4 + [False] * 6
     # Keypoint positions are the refined points moved to G: next to their node.
     node_xy = {11: (0, 0), 12: (100, -50), 13: (200, -100), 15: (400, -200)}
     for nid, xy in zip(db.node_id, db.xy, strict=True):
@@ -66,7 +67,7 @@ def test_build(db: Database):
     lat, lon = PROJ.inverse(db.xy)
     assert np.allclose(db.latlon, np.column_stack((lat, lon)))
     info = db.info()
-    assert info["method"] == "interkey" and info["intersections"] == "5" and info["keypoints"] == "7"
+    assert info["method"] == "interkey" and info["intersections"] == "5" and info["keypoints"] == "13"
     assert info["descriptor_bytes"] == "36" and info["symmetric_share"] == "0.250"
     assert info["no_keypoint"] == "1 (fewer than two branches: 1)"
     assert info["schema"] == str(SCHEMA_VERSION) and "+proj=tmerc" in info["projection"]
@@ -263,7 +264,10 @@ def test_kitti00_map(shared_data):
     described = db.site_keypoints > 0
     assert np.all(described | (db.site_reason != ""))
     assert np.all((db.site_reason == "") == described)
-    assert described.sum() == 39 and len(db) == 63  # 8 symmetric four-way junctions x 4 keypoints
+    # One keypoint per branch: 8 four-way junctions x 4 + 31 T and Y junctions x 3.
+    assert described.sum() == 39 and len(db) == 128
+    paper = build_database(data, Config(describe=DescribeConfig(map_orientations="characteristic")))
+    assert len(paper) == 63  # the paper's rule: 8 symmetric four-way junctions x 4 keypoints, 31 x 1
     assert db.info()["symmetric_share"] == "0.205"
     # Refined points stay within R^i of their OSM node.
     node_of = dict(zip(db.site_node_id.tolist(), db.site_xy, strict=True))

@@ -54,8 +54,10 @@ def test_unknown_policy_is_refused():
 
 
 def test_a_perfect_plus_gives_four_keypoints_for_the_map_and_one_for_lidar():
+    # The paper's rule on the map side (describe.map_orientations: characteristic).
+    paper = dataclasses.replace(SMALL, map_orientations="characteristic")
     site = synthetic_site(np.radians([0, 90, 180, 270]), image=SMALL_IMAGE)
-    d_map = describe(site, SMALL)  # modality "map" -> policy "all"
+    d_map = describe(site, paper)  # modality "map" -> policy "all"
     assert d_map.ok and len(d_map.keypoints) == 4 and all(k.symmetric for k in d_map.keypoints)
     yaws = sorted(round(math.degrees(k.pose.yaw)) % 360 for k in d_map.keypoints)
     assert yaws == [0, 90, 180, 270]
@@ -66,7 +68,7 @@ def test_a_perfect_plus_gives_four_keypoints_for_the_map_and_one_for_lidar():
     assert len(describe(lidar, SMALL).keypoints) == 1
     # All keypoints of a symmetric site share the refined point.
     assert len({(round(k.pose.x, 9), round(k.pose.y, 9)) for k in d_map.keypoints}) == 1
-    t = describe(synthetic_site(np.radians([0, 90, 180]), image=SMALL_IMAGE), SMALL)
+    t = describe(synthetic_site(np.radians([0, 90, 180]), image=SMALL_IMAGE), paper)
     assert len(t.keypoints) == 1 and not t.keypoints[0].symmetric
     assert math.degrees(t.keypoints[0].pose.yaw) == pytest.approx(90.0, abs=1.0)
 
@@ -80,7 +82,7 @@ def test_map_keypoints_in_every_branch_orientation():
     yaws = [round(math.degrees(k.pose.yaw)) % 360 for k in d.keypoints]
     assert yaws[0] == 90 and sorted(yaws) == [0, 90, 180]
     assert not any(k.symmetric for k in d.keypoints)
-    paper = describe(t, SMALL).keypoints[0]
-    assert np.array_equal(d.keypoints[0].bits, paper.bits)  # the paper's keypoint is among them
+    paper = describe(t, dataclasses.replace(SMALL, map_orientations="characteristic")).keypoints[0]
+    assert np.array_equal(d.keypoints[0].bits, paper.bits)  # the paper's keypoint comes first
     lidar = synthetic_site(np.radians([0, 90, 180]), image=SMALL_IMAGE, modality="lidar")
     assert len(describe(lidar, every).keypoints) == 1

@@ -194,10 +194,10 @@ class DescribeConfig(_Section):
         max=100.0,
     )
     map_orientations: str = _f(
-        "characteristic",
-        "characteristic: a map intersection gets a keypoint in eq. 6's orientation (every branch when "
-        "symmetric), as in the paper; every-branch: one keypoint per branch orientation, so that a "
-        "query can match in whichever branch both modalities draw alike",
+        "every-branch",
+        "every-branch (beyond the paper): a map intersection gets one keypoint per branch orientation, "
+        "so that a query can match in whichever branch both modalities draw alike; characteristic: "
+        "one keypoint in eq. 6's orientation (every branch when symmetric), as in the paper",
         choices=("characteristic", "every-branch"),
     )
     cell_alignment: str = _f(

@@ -70,12 +70,14 @@ class SiteMatch:
     * ``candidates`` -- the top-N map keypoints over all orientations, best first.
     * ``accepted`` -- the best candidate passed the decision (:func:`decide`).
     * ``reason`` -- why there is no keypoint or no candidate, else ``None``.
+    * ``keypoints`` -- every query keypoint (one per orientation queried), ``keypoint`` among them.
     """
 
     keypoint: Keypoint | None = None
     candidates: tuple[Candidate, ...] = ()
     accepted: bool = False
     reason: str | None = None
+    keypoints: tuple[Keypoint, ...] = ()
 
 
 def accept(candidate: Candidate, threshold: int) -> bool:
@@ -245,11 +247,14 @@ class Matcher:
             bits, top_n=cfg.top_n, prior_xy=prior_xy, prior_radius_m=prior_radius_m
         )
         if not cands:
-            return SiteMatch(keypoint=desc.keypoints[0], reason="no map keypoint in range")
+            return SiteMatch(
+                keypoint=desc.keypoints[0], keypoints=desc.keypoints, reason="no map keypoint in range"
+            )
         best = tuple(cands)
         threshold = decision_threshold(self.method, cfg)
         accepted = decide(best, cfg, threshold=threshold)
-        return SiteMatch(keypoint=desc.keypoints[int(which[0])], candidates=best, accepted=accepted)
+        kp = desc.keypoints[int(which[0])]
+        return SiteMatch(keypoint=kp, keypoints=desc.keypoints, candidates=best, accepted=accepted)
 
     def _rows_near(self, prior_xy: np.ndarray | None, radius: float | None) -> np.ndarray | None:
         """Physical positions of the keypoints within ``radius`` of ``prior_xy`` (None: all)."""

@@ -209,11 +209,15 @@ def _draw(out: Path, result: WindowQuery, database: Database, map_path: Path | N
     rec, match, qs = result.record, result.match, result.site
     assert match is not None and match.keypoint is not None and qs.site is not None
     describe_cfg = database.resolved_config().describe
+    # Which of the query's orientations (match.query_orientations) found the best candidate.
+    which = next((i for i, k in enumerate(match.keypoints, start=1) if k is match.keypoint), 1)
     lidar = Panel(
         qs.site,
         mitigate_site(qs.site, describe_cfg),
         match.keypoint,
         f"LiDAR, frames {qs.window.frames[0]}-{qs.window.frames[-1]} (L_{rec.centre})",
+        max(1, len(match.keypoints)),
+        which,
     )
     best = rec.candidates[0]
     site, kp, which, n_kp = _map_keypoint(database, best.index, map_path)
