@@ -65,6 +65,7 @@ ADDITIONS = (
     ("building height filter", {"lidar": {"building_min_height_m": None}}),
     ("building persistence", {"lidar": {"building_min_keyframes": 1}}),
     ("footprint fill", {"lidar": {"fill_footprint": False}}),
+    ("map keypoints in every branch orientation", {"describe": {"map_orientations": "characteristic"}}),
     ("every-branch query", {"match": {"query_orientations": "characteristic"}}),
     ("ratio test", {"match": {"ratio": None}}),
     ("agreeing fixes", {"localize": {"min_agreeing": 1}}),
