@@ -150,3 +150,25 @@ def test_leftovers_of_a_killed_writer_are_removed_by_the_next(tmp_path: Path) ->
     with atomic_dir(out, marker="run.json") as tmp:
         (tmp / "run.json").write_text("{}")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_an_interrupt_as_the_temporary_folder_is_made_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGINT arriving the moment mkdtemp has created the folder (before its name is returned):
+    the folder is removed all the same (the interrupt is held back until the name is known)."""
+    import signal
+    import tempfile
+
+    real = tempfile.mkdtemp
+
+    def mkdtemp_then_interrupt(*args: object, **kwargs: object) -> str:
+        made = real(*args, **kwargs)  # type: ignore[arg-type]
+        os.kill(os.getpid(), signal.SIGINT)
+        return made
+
+    monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp_then_interrupt)
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt), atomic_dir(out, marker="m.json"):
+        pytest.fail("the block must not run")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

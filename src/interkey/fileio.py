@@ -265,11 +265,19 @@ def atomic_dir(out_dir: str | Path, *, marker: str) -> Iterator[Path]:
     mistyped ``--out`` never deletes a user's data."""
     with claim_output(out_dir, marker=marker) as out:
         _remove_leftovers(out)
+        tmp: Path | None = None
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+            # Held back so that an interrupt cannot fall between mkdtemp and the assignment: it
+            # is delivered on leaving the block, where ``tmp`` is known and removed below.
+            with _signals_held():
+                tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
         except OSError as exc:
             raise _fs_error(out, exc) from exc
+        except BaseException:
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+            raise
         try:
             yield tmp
             if not (tmp / marker).exists():
