@@ -155,10 +155,12 @@ def test_leftovers_of_a_killed_writer_are_removed_by_the_next(tmp_path: Path) ->
 def test_an_interrupt_as_the_temporary_folder_is_made_leaves_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """SIGINT arriving the moment mkdtemp has created the folder (before its name is returned):
-    the folder is removed all the same (the interrupt is held back until the name is known)."""
+    """SIGINT arriving the moment mkdtemp has created the folder (before its name is returned),
+    with another thread alive that could take the signal (as numba's and Dask's do): the folder is
+    removed all the same (the interrupt is held back until the name is known)."""
     import signal
     import tempfile
+    import threading
 
     real = tempfile.mkdtemp
 
@@ -168,7 +170,14 @@ def test_an_interrupt_as_the_temporary_folder_is_made_leaves_nothing(
         return made
 
     monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp_then_interrupt)
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
     out = tmp_path / "out"
-    with pytest.raises(KeyboardInterrupt), atomic_dir(out, marker="m.json"):
-        pytest.fail("the block must not run")
+    try:
+        with pytest.raises(KeyboardInterrupt), atomic_dir(out, marker="m.json"):
+            pytest.fail("the block must not run")
+    finally:
+        stop.set()
+        other.join()
     assert sorted(p.name for p in tmp_path.iterdir()) == []

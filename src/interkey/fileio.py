@@ -197,16 +197,28 @@ def _release(out: Path, fd: int) -> None:
 
 @contextmanager
 def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back (delivered after the block) in the main thread."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+    """SIGINT and SIGTERM held back for the block (in the main thread) and delivered after it.
+
+    The Python handlers are swapped for one that only records the signal, then restored and the
+    recorded signals raised again. (A thread's signal mask would not do: the kernel hands a
+    process-directed signal to any thread that does not block it, e.g. one of numba's or Dask's,
+    and Python then runs the handler in the main thread at once.)"""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    wanted = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, wanted)
+    pending: list[int] = []
+
+    def record(signum: int, _frame: object) -> None:
+        pending.append(signum)
+
+    old = {s: signal.signal(s, record) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, handler in old.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        for s in dict.fromkeys(pending):
+            signal.raise_signal(s)
 
 
 # ---------------------------------------------------------------------------------------------
