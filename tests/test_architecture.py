@@ -18,7 +18,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "interkey"
 
 LAYERS: dict[int, tuple[str, ...]] = {
     0: ("interkey", "errors"),
-    1: ("config", "geo", "progress", "fileio"),
+    1: ("config", "geo", "progress", "fileio", "cluster"),
     2: ("types",),
     3: ("formats",),
     4: ("osm", "lidar", "describe", "hamming", "search", "localize"),

@@ -111,15 +111,11 @@ def _run(
             if progress is not None:
                 progress(done, len(keys))
         return out
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(
-            # The HTTP server on any free port: never clash with another cluster on this machine.
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-            silence_logs=logging.WARNING,
-        )  # fmt: skip
+    from .cluster import local_cluster
+
+    cluster = local_cluster(workers) if scheduler is None else None
     try:
         with Client(cluster if cluster is not None else scheduler) as client:
             futures = client.map(task, keys, paths, pure=False)

@@ -9,7 +9,6 @@ after the other in this process, without importing Dask.
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -41,16 +40,12 @@ def map_jobs(
             if progress is not None:
                 progress(done, len(jobs))
         return out
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
-    cluster = LocalCluster(
-        n_workers=min(workers, len(jobs)),
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        memory_limit=0,  # the operating system's limit, not a guess per worker
-        silence_logs=logging.WARNING,
-    )
+    from ..cluster import local_cluster
+
+    # memory_limit 0: the operating system's limit, not a guess per worker
+    cluster = local_cluster(min(workers, len(jobs)), dashboard_address=None, memory_limit=0)
     try:
         with Client(cluster) as client:
             # One opaque object: Dask looks into dicts, lists and dataclasses it is given (a
