@@ -4,7 +4,9 @@ A drive through the embedded town is simulated first (not timed) and its keyfram
 memory, so the numbers are those of a system that receives scans from a sensor: for each window,
 accumulate (one new keyframe enters the cache, as in steady state), imprint (rasterise, close /
 open, thin, prune), detect, describe (every branch orientation, the default), query (top-10 over
-the orientations against the town's database).
+the orientations against the town's database), register (the window's centreline and building
+points thinned and aligned with the map around the true pose, ``register.enabled``; the
+Kalman update after it is a few 3 x 3 products and not timed).
 
     python -m benchmarks.bench_pipeline [--length 1500] [--seed 0]
 
@@ -26,6 +28,8 @@ import numpy as np
 from interkey.config import Config
 from interkey.database import build_database
 from interkey.datasets.sim import SimulatedSequence
+from interkey.evaluation.accuracy import ground_truth_in
+from interkey.geo import SE2
 from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect, site_from
 from interkey.lidar.imprint import make_imprints
@@ -33,6 +37,7 @@ from interkey.lidar.keyframes import select_keyframes, windows
 from interkey.match import Matcher, best_over_orientations
 from interkey.osm.read import read_map
 from interkey.sim.town import write_town
+from interkey.track.register import MapGeometry, ScanPoints, register
 from interkey.types import Scan
 
 
@@ -85,7 +90,11 @@ def main() -> None:
     keyframes = select_keyframes(sim.odometry, cfg.keyframes)
     seq = _Recorded(sim, keyframes)
     cache = KeyframeCache(seq, cfg)
-    stages: dict[str, list[float]] = {k: [] for k in ("accumulate", "imprint", "detect", "describe", "query")}
+    geometry = MapGeometry.build(data, cfg.register) if cfg.register.enabled else None
+    gt = ground_truth_in(sim, db.projection)
+    stages: dict[str, list[float]] = {
+        k: [] for k in ("accumulate", "imprint", "detect", "describe", "query", "register")
+    }
     totals = []
     for win in windows(keyframes, cfg.keyframes):
         before = {k: len(v) for k, v in stages.items()}
@@ -99,6 +108,13 @@ def main() -> None:
                     lambda d=desc: best_over_orientations(d.keypoints, search, cfg.match.top_n),
                     stages["query"],
                 )
+        if geometry is not None:
+
+            def registered(i=imprints, c=win.centre) -> object:
+                pts = ScanPoints.from_imprints(i.skeleton, i.building, i.resolution, cfg.register)
+                return register(pts, geometry, SE2(*gt[c]), cfg.register)
+
+            _timed(registered, stages["register"])
         totals.append(sum(v[-1] for k, v in stages.items() if len(v) > before[k]))
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one thread used")
     print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")

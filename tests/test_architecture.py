@@ -22,7 +22,7 @@ LAYERS: dict[int, tuple[str, ...]] = {
     2: ("types",),
     3: ("formats",),
     4: ("osm", "lidar", "describe", "hamming", "search", "localize"),
-    5: ("baselines", "sim"),
+    5: ("baselines", "sim", "track"),
     6: ("methods", "datasets"),
     7: ("database",),
     8: ("match", "tiles"),

@@ -354,6 +354,66 @@ class LocalizeConfig(_Section):
 
 
 @dataclass(frozen=True)
+class RegisterConfig(_Section):
+    """Registration between intersections (beyond the paper): each window's road centreline and
+    building imprint aligned with the map around the tracked pose."""
+
+    enabled: bool = _f(
+        True,
+        "align every window's imprints with the map around the tracked pose and correct the pose "
+        "(false: the pose rides on odometry between fixes, as in the paper)",
+    )
+    roads: str = _f(
+        "drive",
+        "the map roads the centreline is aligned with (a road preset: the sensor sees every road)",
+        choices=("paper", "drive"),
+    )
+    map_step_m: float = _f(
+        0.5, "map centrelines and outlines are sampled this densely, metres", min=0.05, max=10.0
+    )
+    scan_cell_m: float = _f(1.0, "one scan point per cell of this side, metres", min=0.1, max=20.0)
+    scan_radius_m: float = _f(
+        50.0, "scan points farther than this from L_c are not used, metres", min=5.0, max=500.0
+    )
+    max_distance_m: float = _f(3.0, "first correspondence gate, metres", min=0.1, max=50.0)
+    inlier_m: float = _f(1.0, "last correspondence gate and the inlier distance, metres", min=0.05, max=50.0)
+    iterations: int = _f(
+        6,
+        "Gauss-Newton iterations, each with new correspondences (the gate shrinks geometrically)",
+        min=1,
+        max=100,
+    )
+    robust_m: float = _f(0.5, "scale of the Cauchy kernel on the residuals, metres", min=0.01, max=10.0)
+    building_weight: float = _f(1.0, "weight of a building point against a road point", min=0.0, max=100.0)
+    damping: float = _f(1e-3, "Levenberg damping, relative to the mean curvature", min=0.0, max=10.0)
+    min_points: int = _f(40, "fewest inlier points for a registration", min=1, max=100000)
+    min_inlier_share: float = _f(0.3, "fewest inliers as a share of the points used", min=0.0, max=1.0)
+    max_correction_m: float = _f(4.0, "a larger correction is refused as a wrong alignment, metres", min=0.0)
+    point_sigma_m: float = _f(
+        2.0,
+        "standard deviation of one point's residual in the fit's information matrix, metres (above the "
+        "pixel noise: neighbouring points share the map's error)",
+        min=0.01,
+        max=100.0,
+    )
+    gate_chi2: float = _f(
+        16.0,
+        "a registration farther than this squared Mahalanobis distance from the track is ignored",
+        min=0.0,
+    )
+    fix_sigma_m: float = _f(
+        2.0, "standard deviation of an intersection fix's position, metres", min=0.01, max=100.0
+    )
+    fix_sigma_deg: float = _f(2.0, "... and of its heading, degrees", min=0.01, max=90.0)
+    drift_per_m: float = _f(
+        0.02, "odometry position drift, standard deviation per metre travelled (a fraction)", min=0.0, max=1.0
+    )
+    drift_deg_per_100m: float = _f(
+        1.0, "odometry heading drift, standard deviation per 100 m, degrees", min=0.0
+    )
+
+
+@dataclass(frozen=True)
 class SimConfig(_Section):
     """The LiDAR simulator (see interkey.sim)."""
 
@@ -538,6 +598,7 @@ class Config:
     database: DatabaseConfig = field(default_factory=DatabaseConfig)
     match: MatchConfig = field(default_factory=MatchConfig)
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
+    register: RegisterConfig = field(default_factory=RegisterConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
 

@@ -23,20 +23,25 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from .config import Config, LocalizeConfig, MatchConfig
+from .config import Config, LocalizeConfig, MatchConfig, RegisterConfig
 from .database import Database
 from .errors import InterkeyError, SequenceError
 from .geo import SE2
 from .lidar.accumulate import KeyframeCache, accumulate
-from .lidar.detect import detect_site
+from .lidar.detect import detect, detect_site, site_from
+from .lidar.imprint import make_imprints
 from .lidar.keyframes import Window, sequence_keyframes, windows
 from .localize import Fix, consistent_fixes, georeference, track
 from .match import Candidate, Matcher, SiteMatch
+from .osm.read import read_map
 from .progress import ProgressFn
-from .types import ScanSequence, Site
+from .track.register import MapGeometry, ScanPoints
+from .track.tracker import Tracking, WindowScan, track_registered
+from .types import MapData, ScanSequence, Site
 
 log = logging.getLogger(__name__)
 
@@ -45,12 +50,15 @@ log = logging.getLogger(__name__)
 class QuerySite:
     """One keyframe window and the intersection site the LiDAR side found in it.
 
-    ``site`` is ``None`` when no intersection was detected; ``reason`` then says why."""
+    ``site`` is ``None`` when no intersection was detected; ``reason`` then says why. ``scan``
+    holds the window's thinned centreline and building points for the registration between
+    intersections (``register.enabled``; ``None`` otherwise)."""
 
     index: int
     window: Window
     site: Site | None
     reason: str | None = None
+    scan: ScanPoints | None = None
 
     @property
     def available(self) -> int:
@@ -133,10 +141,15 @@ def detect_queries(
     cache = cache if cache is not None else KeyframeCache(seq, cfg)
     out: list[QuerySite] = []
     for i, win in enumerate(wins):
-        cloud = accumulate(seq, win, cfg, cache=cache)
-        site = detect_site(cloud, cfg)
+        imprints = make_imprints(accumulate(seq, win, cfg, cache=cache), cfg)
+        site = site_from(detect(imprints, cfg))
         reason = None if site is not None else "no intersection detected"
-        out.append(QuerySite(index=i, window=win, site=site, reason=reason))
+        scan = None
+        if cfg.register.enabled:
+            scan = ScanPoints.from_imprints(
+                imprints.skeleton, imprints.building, imprints.resolution, cfg.register
+            )
+        out.append(QuerySite(index=i, window=win, site=site, reason=reason, scan=scan))
         if progress is not None:
             progress(i + 1, len(wins))
     if cache.misses and cache.finite_points == 0:
@@ -190,10 +203,16 @@ def _record(qs: QuerySite, match: SiteMatch | None) -> QueryRecord:
 
 
 def localize_frames(
-    records: list[QueryRecord], T_O_L: np.ndarray, cfg: LocalizeConfig
+    records: list[QueryRecord],
+    T_O_L: np.ndarray,
+    cfg: LocalizeConfig,
+    *,
+    tracking: Tracking | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame global poses from the accepted queries (eq. 8); see :func:`interkey.localize.track`.
-    Returns (N, 3) poses (NaN: none) and (N,) the index of the producing query (-1: none)."""
+    """Per-frame global poses from the accepted queries (eq. 8); see :func:`interkey.localize.track`,
+    or with ``tracking`` (:func:`tracking_for`) the fixes and every window's registration with the
+    map fused (:func:`interkey.track.tracker.track_registered`). Returns (N, 3) poses (NaN: none)
+    and (N,) the index of the producing query (-1: none)."""
     accepted = [
         Fix(query=r.index, centre=r.centre, available=r.available, T_G_Lc=r.T_G_Lc)
         for r in records
@@ -207,9 +226,46 @@ def localize_frames(
         agree_rad=math.radians(cfg.agree_deg),
         memory=cfg.memory,
     )
-    poses, src = track(fixes, T_O_L, causal=cfg.causal)
+    if tracking is not None:
+        poses, src, stats = track_registered(fixes, T_O_L, tracking, causal=cfg.causal)
+        log.debug("registration: %s", stats)
+    else:
+        poses, src = track(fixes, T_O_L, causal=cfg.causal)
     query_of = np.array([f.query for f in fixes] + [-1], dtype=np.int64)
     return poses, query_of[src]
+
+
+def tracking_for(
+    sites: Sequence[QuerySite], geometry: MapGeometry | None, cfg: RegisterConfig
+) -> Tracking | None:
+    """The registration's inputs for a run over ``sites`` (those with points), or ``None`` (the
+    paper's odometry between fixes) when ``register.enabled`` is off or no map geometry is at hand."""
+    if not cfg.enabled or geometry is None:
+        return None
+    scans = tuple(
+        WindowScan(centre=int(qs.window.centre), available=qs.available, points=qs.scan)
+        for qs in sites
+        if qs.scan is not None
+    )
+    return Tracking(geometry=geometry, scans=scans, cfg=cfg)
+
+
+def map_geometry(data: MapData | None, db: Database, cfg: RegisterConfig) -> MapGeometry | None:
+    """The registration's map: ``data``, else the map the database was built from when that file
+    is still there; ``None`` (with a warning: the pose rides on odometry between fixes) when
+    neither is, and when ``register.enabled`` is off."""
+    if not cfg.enabled:
+        return None
+    if data is None:
+        source = Path(db.source) if db.source else None
+        if source is None or not source.is_file():
+            log.warning(
+                "registration between intersections is off: the database's map %s is not at hand",
+                db.source or "(unnamed)",
+            )
+            return None
+        data = read_map(source, projection=db.projection)
+    return MapGeometry.build(data, cfg)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -284,15 +340,19 @@ def run(
     *,
     prior_xy: np.ndarray | None = None,
     progress: ProgressFn | None = None,
+    map_data: MapData | None = None,
 ) -> RunResult:
     """The whole localization of one sequence against one database (``prior_xy``: see
-    :func:`match_queries`). ``cfg``'s describe settings must be the database's
-    (:class:`~interkey.match.Matcher` refuses others, naming the keys)."""
+    :func:`match_queries`; ``map_data``: the map the registration aligns with, by default the
+    database's source file, :func:`map_geometry`). ``cfg``'s describe settings must be the
+    database's (:class:`~interkey.match.Matcher` refuses others, naming the keys)."""
     matcher = Matcher(db, cfg)
+    geometry = map_geometry(map_data, db, cfg.register)
     cache = KeyframeCache(seq, cfg)
     sites = detect_queries(seq, cfg, progress=progress, cache=cache)
     records = match_queries(sites, matcher, cfg.match, prior_xy=prior_xy)
-    poses, source = localize_frames(records, seq.odometry, cfg.localize)
+    tracking = tracking_for(sites, geometry, cfg.register)
+    poses, source = localize_frames(records, seq.odometry, cfg.localize, tracking=tracking)
     return RunResult(
         queries=tuple(records),
         poses=poses,

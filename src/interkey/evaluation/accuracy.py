@@ -42,8 +42,9 @@ from ..match import Matcher
 from ..methods import LOCALIZERS, METHODS, decision_threshold, descriptor_bits
 from ..osm.graph import drivable_graph, intersection_nodes
 from ..osm.read import read_map
-from ..pipeline import QuerySite, RunResult, detect_queries, localize_frames, match_queries
+from ..pipeline import QuerySite, RunResult, detect_queries, localize_frames, match_queries, tracking_for
 from ..progress import ProgressFn
+from ..track.register import MapGeometry
 from ..types import MapData, Scan, ScanSequence
 from . import metrics, report, spread
 from .evaluate import SequenceEvaluation, evaluate_run
@@ -177,9 +178,11 @@ def evaluate_sites(
     """Match the same detected sites with every method of ``bundle``, localize and evaluate."""
     gt = ground_truth_in(seq, bundle.projection)
     out: dict[str, MethodRun] = {}
+    geometry = MapGeometry.build(bundle.data, cfg.register) if cfg.register.enabled and bundle.data else None
+    tracking = tracking_for(sites, geometry, cfg.register)
     for name, db in bundle.databases.items():
         records = match_queries(sites, Matcher(db, cfg), cfg.match)
-        poses, source = localize_frames(records, seq.odometry, cfg.localize)
+        poses, source = localize_frames(records, seq.odometry, cfg.localize, tracking=tracking)
         run = RunResult(queries=tuple(records), poses=poses, source=source, method=name)
         ev = evaluate_run(
             records,

@@ -1,0 +1,1 @@
+"""Tracking on the map between and across intersections (beyond the paper)."""

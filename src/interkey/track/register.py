@@ -1,0 +1,251 @@
+"""Registration between intersections: the window's LiDAR imprints aligned with the OSM map around
+the tracked pose (beyond the paper, ``register.enabled``).
+
+Between two matched intersections the paper carries the pose by odometry alone, so it drifts, and
+a fix inherits the whole offset of its junction. Here every keyframe window's road centreline
+and building pixels (the imprints the detector made anyway, frame L_c) are aligned with the map's
+road centrelines and building outlines near the tracked pose by point-to-line ICP
+(Gauss-Newton on the perpendicular distances, robust weights, correspondences gated by
+distance). On a straight street only the across-street direction is constrained by the roads:
+the information matrix of the fit says which directions are (:attr:`Registration.information`),
+and the tracker updates the pose along those only (:mod:`interkey.track.filter`), odometry
+carrying the rest.
+
+Frames: the map geometry is in G; scan points are in L_c (metres); a correction is an SE(2) that
+acts in G on the left, ``T_G_Lc(new) = correction @ T_G_Lc(predicted)``, parametrised about the
+vehicle position (a rotation about it, then a translation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import RegisterConfig, RoadsConfig
+from ..geo import SE2, pixel_centres_to_metric
+from ..lidar.imprint import pixels
+from ..osm.graph import drivable_graph
+from ..types import MapData
+from .filter import correction_about
+
+
+@dataclass(frozen=True)
+class LineSamples:
+    """Points sampled along line segments, with the unit normal of their segment.
+
+    * ``xy`` (P, 2) float64 metres, frame G; ``normal`` (P, 2) float64 unit vectors; ``tree`` a
+      k-d tree over ``xy``."""
+
+    xy: np.ndarray
+    normal: np.ndarray
+    tree: cKDTree
+
+    @staticmethod
+    def from_segments(a: np.ndarray, b: np.ndarray, step_m: float) -> LineSamples:
+        """Samples every ``step_m`` (at most) along each segment ``a[i] -> b[i]`` ((S, 2) each),
+        both ends included; zero-length segments give none."""
+        a = np.asarray(a, dtype=float).reshape(-1, 2)
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        d = b - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        keep = length > 1e-6
+        a, d, length = a[keep], d[keep], length[keep]
+        n = np.maximum(1, np.ceil(length / step_m).astype(np.int64)) + 1
+        seg = np.repeat(np.arange(len(a)), n)
+        start = np.cumsum(n) - n
+        t = (np.arange(int(n.sum())) - np.repeat(start, n)) / np.repeat(n - 1, n)
+        xy = a[seg] + d[seg] * t[:, None]
+        unit = d / length[:, None]
+        normal = np.column_stack((-unit[:, 1], unit[:, 0]))[seg]
+        if len(xy) == 0:
+            xy = np.zeros((0, 2))
+            normal = np.zeros((0, 2))
+        return LineSamples(xy, normal, cKDTree(xy if len(xy) else np.full((1, 2), 1e15)))
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+
+@dataclass(frozen=True)
+class MapGeometry:
+    """The map as the registration sees it: road centrelines of every road of
+    ``register.roads`` and building outlines (exterior and inner rings), sampled."""
+
+    roads: LineSamples
+    buildings: LineSamples
+
+    @staticmethod
+    def build(data: MapData, cfg: RegisterConfig) -> MapGeometry:
+        graph = drivable_graph(data.roads, RoadsConfig(preset=cfg.roads), source=data.source)
+        e = graph.edges
+        roads = LineSamples.from_segments(graph.xy[e[:, 0]], graph.xy[e[:, 1]], cfg.map_step_m)
+        starts, ends = [], []
+        for b in data.buildings:
+            polys = b.polygon.geoms if hasattr(b.polygon, "geoms") else [b.polygon]
+            for p in polys:
+                for ring in (p.exterior, *p.interiors):
+                    v = np.asarray(ring.coords, dtype=float)[:, :2]
+                    starts.append(v[:-1])
+                    ends.append(v[1:])
+        if starts:
+            buildings = LineSamples.from_segments(
+                np.concatenate(starts), np.concatenate(ends), cfg.map_step_m
+            )
+        else:
+            buildings = LineSamples.from_segments(np.zeros((0, 2)), np.zeros((0, 2)), cfg.map_step_m)
+        return MapGeometry(roads, buildings)
+
+
+@dataclass(frozen=True)
+class ScanPoints:
+    """What one window contributes to a registration, frame L_c, metres: ``road`` (R, 2) points of
+    the road centreline and ``building`` (B, 2) of the building imprint, thinned to one per cell
+    of ``register.scan_cell_m``."""
+
+    road: np.ndarray
+    building: np.ndarray
+
+    @staticmethod
+    def from_imprints(
+        skeleton: np.ndarray, building: np.ndarray, resolution: float, cfg: RegisterConfig
+    ) -> ScanPoints:
+        """The points of an (M, M) bool centreline and building imprint (frame L_c)."""
+        return ScanPoints(
+            _thinned(skeleton, resolution, cfg.scan_cell_m, cfg.scan_radius_m),
+            _thinned(building, resolution, cfg.scan_cell_m, cfg.scan_radius_m),
+        )
+
+
+def _thinned(mask: np.ndarray, resolution: float, cell_m: float, radius_m: float) -> np.ndarray:
+    """(n, 2) metres: the first set pixel's centre of every ``cell_m`` cell, within ``radius_m``."""
+    rows, cols = pixels(mask)
+    if len(rows) == 0:
+        return np.zeros((0, 2))
+    xy = pixel_centres_to_metric(rows, cols, mask.shape[0], resolution)
+    xy = xy[np.hypot(xy[:, 0], xy[:, 1]) <= radius_m]
+    if len(xy) == 0:
+        return xy
+    cells = np.floor(xy / cell_m).astype(np.int64)
+    _, first = np.unique(cells[:, 0] * 1_000_003 + cells[:, 1], return_index=True)
+    return xy[np.sort(first)]
+
+
+@dataclass(frozen=True)
+class Registration:
+    """The outcome of one alignment.
+
+    * ``correction`` -- SE(2) in G applied on the left of the predicted pose (module docstring);
+      identity when the alignment failed.
+    * ``delta`` -- (3,) the same as (dx, dy, dyaw) about the vehicle position (metres, radians).
+    * ``information`` -- (3, 3) the fit's information matrix in those coordinates, per unit
+      variance of a point's residual: ``sum w J^T J`` over the inlier points (the robust weights
+      ``w``); its small eigenvalues are the directions the map does not constrain.
+    * ``inliers`` -- points within ``register.inlier_m`` of the map after the fit;
+      ``points`` the points used; ``rms_m`` their residual RMS.
+    * ``ok`` -- enough points and inliers (``reason`` says which test failed otherwise).
+    """
+
+    correction: SE2
+    delta: np.ndarray
+    information: np.ndarray
+    inliers: int
+    points: int
+    rms_m: float
+    ok: bool
+    reason: str | None = None
+
+    @property
+    def inlier_share(self) -> float:
+        return self.inliers / self.points if self.points else 0.0
+
+
+def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: RegisterConfig) -> Registration:
+    """Align ``scan`` (frame L_c) with ``geometry`` (frame G) starting from ``T_G_Lc``.
+
+    Point-to-line Gauss-Newton: every scan point is paired with its nearest map sample of its
+    class (road with road, building with building) within ``register.max_distance_m``, the
+    residual is the distance along that sample's normal, weighted by a Cauchy kernel of scale
+    ``register.robust_m`` (building points by ``register.building_weight``); the gate shrinks to
+    ``register.inlier_m`` over the iterations."""
+    centre = np.array([T_G_Lc.x, T_G_Lc.y])
+    classes = [
+        (T_G_Lc.apply(scan.road) if len(scan.road) else np.zeros((0, 2)), geometry.roads, 1.0),
+        (
+            T_G_Lc.apply(scan.building) if len(scan.building) else np.zeros((0, 2)),
+            geometry.buildings,
+            cfg.building_weight,
+        ),
+    ]
+    n_points = sum(len(p) for p, _, _ in classes)
+    fail = Registration(SE2.identity(), np.zeros(3), np.zeros((3, 3)), 0, n_points, math.nan, False)
+    if n_points < cfg.min_points:
+        return dataclasses.replace(fail, reason="too few points")
+    delta = np.zeros(3)
+    info = np.zeros((3, 3))
+    gates = np.geomspace(cfg.max_distance_m, cfg.inlier_m, cfg.iterations)
+    for gate in gates:
+        H = np.zeros((3, 3))
+        g = np.zeros(3)
+        for pts0, lines, weight in classes:
+            if len(pts0) == 0 or len(lines) == 0:
+                continue
+            pts = _moved(pts0, delta, centre)
+            dist, idx = lines.tree.query(pts, distance_upper_bound=gate)
+            hit = np.isfinite(dist)
+            if not hit.any():
+                continue
+            p, n = pts[hit], lines.normal[idx[hit]]
+            r = np.einsum("ij,ij->i", n, p - lines.xy[idx[hit]])
+            lever = p - centre
+            J = np.column_stack((n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]))
+            w = weight / (1.0 + (r / cfg.robust_m) ** 2)
+            H += (J * w[:, None]).T @ J
+            g += (J * w[:, None]).T @ r
+        if not np.isfinite(H).all() or np.trace(H) <= 0:
+            return dataclasses.replace(fail, reason="no correspondences")
+        # Levenberg damping keeps an unconstrained direction (a straight street) where it is.
+        step = -np.linalg.solve(H + cfg.damping * np.trace(H) / 3.0 * np.eye(3), g)
+        delta = delta + step
+        info = H
+    inliers, rms = _residuals(classes, delta, centre, cfg.inlier_m)
+    ok = inliers >= cfg.min_points and inliers >= cfg.min_inlier_share * n_points
+    shift = float(np.hypot(delta[0], delta[1]))
+    reason = None if ok else "too few inliers"
+    if ok and shift > cfg.max_correction_m:
+        ok, reason = False, "correction too large"
+    return Registration(
+        correction=correction_about(delta, centre) if ok else SE2.identity(),
+        delta=delta if ok else np.zeros(3),
+        information=info,
+        inliers=inliers,
+        points=n_points,
+        rms_m=rms,
+        ok=ok,
+        reason=reason,
+    )
+
+
+def _moved(pts: np.ndarray, delta: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    c, s = math.cos(delta[2]), math.sin(delta[2])
+    d = pts - centre
+    return np.column_stack((c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1])) + centre + delta[:2]
+
+
+def _residuals(
+    classes: list[tuple[np.ndarray, LineSamples, float]], delta: np.ndarray, centre: np.ndarray, gate: float
+) -> tuple[int, float]:
+    """Inlier count and RMS of the point-to-line residuals within ``gate`` after ``delta``."""
+    res = []
+    for pts0, lines, _ in classes:
+        if len(pts0) == 0 or len(lines) == 0:
+            continue
+        pts = _moved(pts0, delta, centre)
+        dist, idx = lines.tree.query(pts, distance_upper_bound=gate)
+        hit = np.isfinite(dist)
+        res.append(np.einsum("ij,ij->i", lines.normal[idx[hit]], pts[hit] - lines.xy[idx[hit]]))
+    r = np.concatenate(res) if res else np.zeros(0)
+    return len(r), float(np.sqrt(np.mean(r**2))) if len(r) else math.nan

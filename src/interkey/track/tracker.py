@@ -1,0 +1,171 @@
+"""The pose between and across intersections: the fixes of matched intersections and the
+registrations of every window fused over the drive (beyond the paper, ``register.enabled``).
+
+The paper sets the alignment ``A = T_G_O`` at each fix and carries the pose by odometry until the
+next (:func:`interkey.localize.track`). Here ``A`` is a Kalman state (:mod:`.filter`): the first
+fix starts it, every later window's registration (:mod:`.register`) corrects it along the
+directions its fit constrains, and a later fix is fused when it agrees with the track (squared
+Mahalanobis distance at most ``register.gate_chi2``) and restarts the track when it does not, as
+the paper would. Everything is causal: a window's registration and fix act from the frame at
+which the window is complete (``causal``), and only on the frames after it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import RegisterConfig
+from ..geo import SE2, planar
+from ..localize import Fix
+from .filter import AlignmentState, Drift, delta_between
+from .register import MapGeometry, ScanPoints, register
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class WindowScan:
+    """What one keyframe window gives the registration: its middle keyframe ``centre`` (frame
+    index of L_c), the first frame ``available`` at which the window is complete, and its
+    ``points`` (frame L_c)."""
+
+    centre: int
+    available: int
+    points: ScanPoints
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """The registration's inputs for one sequence: the map ``geometry`` (frame G), the windows'
+    ``scans`` and the settings."""
+
+    geometry: MapGeometry
+    scans: tuple[WindowScan, ...]
+    cfg: RegisterConfig
+
+
+@dataclass(frozen=True)
+class TrackStats:
+    """Counts of one tracked drive: registrations ``applied``, ``refused`` by the fit's own tests,
+    ``gated`` (disagreeing with the track); fixes ``fused`` into the track and ``restarts``."""
+
+    applied: int = 0
+    refused: int = 0
+    gated: int = 0
+    fused: int = 0
+    restarts: int = 0
+
+
+def odometry_distance(T_O_L: np.ndarray) -> np.ndarray:
+    """(N,) metres: the odometry path length from frame 0 to each frame of (N, 4, 4) poses."""
+    xy = np.asarray(T_O_L, dtype=float)[:, :2, 3]
+    step = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
+    return np.concatenate(([0.0], np.cumsum(step)))
+
+
+def _fix_sigma(cfg: RegisterConfig) -> np.ndarray:
+    return np.array([cfg.fix_sigma_m, cfg.fix_sigma_m, math.radians(cfg.fix_sigma_deg)])
+
+
+def _drift(cfg: RegisterConfig) -> Drift:
+    return Drift(position=cfg.drift_per_m, heading=math.radians(cfg.drift_deg_per_100m) ** 2 / 100.0)
+
+
+def track_registered(
+    fixes: Sequence[Fix], T_O_L: np.ndarray, tracking: Tracking, *, causal: bool = True
+) -> tuple[np.ndarray, np.ndarray, TrackStats]:
+    """Global pose of every frame from the fixes, the registrations and the odometry.
+
+    ``fixes`` as for :func:`interkey.localize.track` (any order), ``T_O_L`` (N, 4, 4) the
+    odometry. Returns (N, 3) x, y (metres, G), yaw (radians) per frame (NaN before the first fix),
+    (N,) the index into ``fixes`` of the fix the track last started from or fused (-1: none) and
+    the drive's counts."""
+    T_O_L = np.asarray(T_O_L, dtype=float)
+    n = len(T_O_L)
+    cfg = tracking.cfg
+    travelled = odometry_distance(T_O_L)
+    drift = _drift(cfg)
+    fix_cov = np.diag(_fix_sigma(cfg) ** 2)
+    # Events in the order they can happen online; at the same frame a fix before its window's
+    # registration, which then refines it.
+    events: list[tuple[int, int, int, int]] = []
+    for i, f in enumerate(fixes):
+        events.append((f.available if causal else f.centre, f.centre, 0, i))
+    for i, w in enumerate(tracking.scans):
+        events.append((w.available if causal else w.centre, w.centre, 1, i))
+    events.sort()
+    poses = np.full((n, 3), np.nan)
+    source = np.full(n, -1, dtype=np.int64)
+    state: AlignmentState | None = None
+    last_fix = -1
+    stats = dict(applied=0, refused=0, gated=0, fused=0, restarts=0)
+    for e, (start, centre, kind, i) in enumerate(events):
+        if kind == 0:
+            fix = fixes[i]
+            A_fix = fix.T_G_Lc @ SE2.from_matrix(T_O_L[centre]).inverse()
+            if state is not None:
+                state = state.moved(T_O_L[centre], travelled[centre], drift)
+                z = delta_between(state.pose(T_O_L[centre]), fix.T_G_Lc)
+                if state.mahalanobis2(z, fix_cov) <= cfg.gate_chi2:
+                    state, _ = state.update(z, np.linalg.inv(fix_cov))
+                    stats["fused"] += 1
+                    last_fix = i
+                else:
+                    state = None
+            if state is None:
+                state = AlignmentState.start(A_fix, T_O_L[centre], travelled[centre], _fix_sigma(cfg))
+                stats["restarts"] += 1
+                last_fix = i
+        elif state is not None:
+            state = _registered(state, tracking.scans[i], T_O_L, travelled, tracking, stats)
+        if state is None:
+            continue
+        first = max(start, 0)
+        last = events[e + 1][0] if e + 1 < len(events) else n
+        if first >= min(last, n):
+            continue
+        frames = np.arange(first, min(last, n))
+        poses[frames] = _carried(state.A, T_O_L[frames])
+        source[frames] = last_fix
+    stats["restarts"] -= 1 if stats["restarts"] else 0  # the first start is not a restart
+    return poses, source, TrackStats(**stats)
+
+
+def _registered(
+    state: AlignmentState,
+    scan: WindowScan,
+    T_O_L: np.ndarray,
+    travelled: np.ndarray,
+    tracking: Tracking,
+    stats: dict[str, int],
+) -> AlignmentState:
+    """The state after one window's registration (unchanged when the fit fails its tests or
+    disagrees with the track: odometry carries the pose then)."""
+    cfg = tracking.cfg
+    state = state.moved(T_O_L[scan.centre], travelled[scan.centre], _drift(cfg))
+    reg = register(scan.points, tracking.geometry, state.pose(T_O_L[scan.centre]), cfg)
+    if not reg.ok:
+        stats["refused"] += 1
+        return state
+    information = reg.information / cfg.point_sigma_m**2
+    # The fit says nothing along its unconstrained directions: a tiny information there keeps
+    # the gate's covariance finite without letting those directions pass the test.
+    covariance = np.linalg.inv(information + 1e-9 * np.eye(3))
+    if state.mahalanobis2(reg.delta, covariance) > cfg.gate_chi2:
+        stats["gated"] += 1
+        return state
+    stats["applied"] += 1
+    return state.update(reg.delta, information)[0]
+
+
+def _carried(A: SE2, T_O_Lk: np.ndarray) -> np.ndarray:
+    """(F, 3) x, y, yaw in G of frames whose odometry poses are (F, 4, 4), under ``A = T_G_O``."""
+    p = planar(T_O_Lk)
+    xy = A.apply(p[:, :2])
+    yaw = np.mod(A.yaw + p[:, 2] + np.pi, 2.0 * np.pi) - np.pi
+    return np.column_stack((xy, yaw))
