@@ -2,12 +2,14 @@
 
 For each seed: the procedural town of that seed, a random drive of ``--length`` metres through
 it (the simulator seeded by the same number, default world settings), InterKey's database; the
-sites are detected once and localized twice, with ``register.enabled`` off (the paper's odometry
-between fixes) and on. Prints per seed and mean ± std (ddof 1) over the seeds: Recall@Top1,
-Recall@2 m, Recall@5 m, the share of frames with an estimate, and fix precision (the share of
-frames with an estimate within 10 m of the truth).
+sites are detected and matched once and localized in every variant of :data:`VARIANTS`: the
+paper (every accepted match a fix, odometry between fixes), the pairwise consistency check
+(``localize.verification: pairs``) or the sequential one (``sequence``), each with and without
+the registration between intersections (``register.enabled``). Prints per seed and mean ± std
+(ddof 1) over the seeds: Recall@Top1, Recall@2 m, Recall@5 m, the share of frames with an
+estimate, and fix precision (the share of frames with an estimate within 10 m of the truth).
 
-    python -m benchmarks.tracking_onoff [--seeds 100,101,102] [--length 2000]
+    python -m benchmarks.tracking_onoff [--seeds 100,101,102] [--length 2000] [--cache DIR]
 
 Use seeds >= 100 (the tuning towns); the benchmark's KITTI sequences are never used here.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import tempfile
 from pathlib import Path
 
@@ -34,9 +37,25 @@ from interkey.track.register import MapGeometry
 
 KEYS = ("top1", "recall_2m", "recall_5m", "estimated", "fix_precision")
 
+VARIANTS: dict[str, dict[str, dict[str, object]]] = {
+    "paper": {"localize": {"min_agreeing": 1}, "register": {"enabled": False}},
+    "pairs": {"register": {"enabled": False}},
+    "pairs+register": {},
+    "sequence": {"localize": {"verification": "sequence"}, "register": {"enabled": False}},
+    "sequence+register": {"localize": {"verification": "sequence"}},
+}
+"""Each variant's changes to the default configuration (section -> key -> value)."""
 
-def one_seed(seed: int, length: float, cfg: Config) -> dict[str, dict[str, float]]:
-    """Both variants' figures on the drive of ``seed``."""
+
+def _variant(cfg: Config, changes: dict[str, dict[str, object]]) -> Config:
+    return cfg.replace(**{sec: dataclasses.replace(getattr(cfg, sec), **kv) for sec, kv in changes.items()})
+
+
+def prepare(seed: int, length: float, cfg: Config, cache: Path | None) -> dict:
+    """The drive of ``seed``, detected and matched once (kept in ``cache`` when given)."""
+    path = cache / f"seed{seed}_{length:.0f}.pkl" if cache else None
+    if path is not None and path.is_file():
+        return pickle.loads(path.read_bytes())
     cfg = with_seed(cfg, seed)
     with tempfile.TemporaryDirectory() as tmp:
         data = read_map(write_town(Path(tmp) / f"town{seed}.osm", seed=seed))
@@ -44,22 +63,37 @@ def one_seed(seed: int, length: float, cfg: Config) -> dict[str, dict[str, float
     seq = SimulatedSequence.random(data, length, cfg.sim, name=f"town{seed}")
     on = cfg.replace(register=dataclasses.replace(cfg.register, enabled=True))
     sites = detect_queries(seq, on)
-    records = match_queries(sites, Matcher(db, cfg), cfg.match)
-    gt = ground_truth_in(seq, db.projection)
-    geometry = MapGeometry.build(data, on.register)
+    out = {
+        "name": seq.name,
+        "records": match_queries(sites, Matcher(db, cfg), cfg.match),
+        "sites": sites,
+        "odometry": np.asarray(seq.odometry),
+        "gt": ground_truth_in(seq, db.projection),
+        "matchable": matchable_xy(db),
+        "nbytes": db.nbytes,
+        "data": data,
+    }
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(pickle.dumps(out))
+    return out
+
+
+def one_seed(seed: int, length: float, cfg: Config, cache: Path | None = None) -> dict[str, dict[str, float]]:
+    """Every variant's figures on the drive of ``seed``."""
+    d = prepare(seed, length, cfg, cache)
     out = {}
-    for name, tracking in (("off", None), ("on", tracking_for(sites, geometry, on.register))):
-        poses, _ = localize_frames(records, seq.odometry, cfg.localize, tracking=tracking)
-        ev = evaluate_run(
-            records,
-            poses,
-            gt,
-            matchable_xy(db),
-            cfg.evaluation,
-            sequence=seq.name,
-            method="interkey",
-            descriptor_bytes=db.nbytes,
+    for name, changes in VARIANTS.items():
+        vc = _variant(cfg, changes)
+        geometry = MapGeometry.build(d["data"], vc.register)
+        tracking = tracking_for(d["sites"], geometry, vc.register)
+        poses, _ = localize_frames(
+            d["records"], d["odometry"], vc.localize, tracking=tracking, junctions_xy=geometry.junctions
         )
+        ev = evaluate_run(
+            d["records"], poses, d["gt"], d["matchable"], vc.evaluation, sequence=d["name"],
+            method="interkey", descriptor_bytes=d["nbytes"],
+        )  # fmt: skip
         err = np.asarray(ev.errors, dtype=float)
         has = np.isfinite(err)
         out[name] = {
@@ -76,22 +110,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="100,101,102")
     ap.add_argument("--length", type=float, default=2000.0, help="drive length, metres")
+    ap.add_argument("--cache", type=Path, default=None, help="keep each drive's matched sites here")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
-    rows: dict[str, list[dict[str, float]]] = {"off": [], "on": []}
-    print(f"{'seed':<6}{'variant':<9}" + "".join(f"{k:>15}" for k in KEYS), flush=True)
+    rows: dict[str, list[dict[str, float]]] = {name: [] for name in VARIANTS}
+    print(f"{'seed':<6}{'variant':<19}" + "".join(f"{k:>15}" for k in KEYS), flush=True)
     for seed in seeds:
-        res = one_seed(seed, args.length, Config())
+        res = one_seed(seed, args.length, Config(), args.cache)
         for name, r in res.items():
             rows[name].append(r)
-            print(f"{seed:<6}{name:<9}" + "".join(f"{r[k]:>15.2f}" for k in KEYS), flush=True)
+            print(f"{seed:<6}{name:<19}" + "".join(f"{r[k]:>15.2f}" for k in KEYS), flush=True)
     for name, rs in rows.items():
         cells = []
         for k in KEYS:
             v = np.array([r[k] for r in rs])
             std = v.std(ddof=1) if len(v) > 1 else float("nan")
             cells.append(f"{v.mean():>8.2f} ± {std:<4.2f}")
-        print(f"{'mean':<6}{name:<9}" + "".join(f"{c:>15}" for c in cells))
+        print(f"{'mean':<6}{name:<19}" + "".join(f"{c:>15}" for c in cells))
 
 
 if __name__ == "__main__":

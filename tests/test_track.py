@@ -186,3 +186,78 @@ def test_odometry_distance() -> None:
     T[1, :2, 3] = (3.0, 4.0)
     T[2, :2, 3] = (3.0, 10.0)
     np.testing.assert_allclose(odometry_distance(T), [0.0, 5.0, 11.0])
+
+
+# --- Sequential verification on a repeated block pattern -------------------------------------
+
+BLOCK = 100.0
+GRID_JUNCTIONS = np.array([[x, 0.0] for x in np.arange(-200.0, 801.0, BLOCK)])
+
+
+def _straight_drive(n: int) -> np.ndarray:
+    """(N, 4, 4) odometry (exact: no drift) of a drive along y = 0 from x = -50, 1 m per frame."""
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 3] = -50.0 + np.arange(n)
+    return T
+
+
+def _detections_at_junctions(T: np.ndarray, step: int) -> list:
+    """A window every ``step`` frames; it detects the nearest grid junction within 15 m."""
+    from interkey.track.verify import Detection
+
+    out = []
+    for q, c in enumerate(range(0, len(T) - 10, step)):
+        x = T[c, 0, 3]
+        j = GRID_JUNCTIONS[np.argmin(np.abs(GRID_JUNCTIONS[:, 0] - x))]
+        if abs(j[0] - x) <= 15.0:
+            out.append(Detection(query=q, centre=c, available=c + 10, xy_O=j.copy()))
+    return out
+
+
+def _match(det, T: np.ndarray, shift_m: float) -> Fix:
+    """The match of detection ``det`` to the map junction ``shift_m`` metres (along x) from the
+    true one: the car placed that far off."""
+    true = SE2.from_matrix(T[det.centre])
+    return Fix(
+        query=det.query, centre=det.centre, available=det.available, T_G_Lc=SE2(shift_m, 0.0, 0.0) @ true
+    )
+
+
+def test_landmarks_group_the_views_of_one_intersection() -> None:
+    from interkey.track.verify import landmarks_of
+
+    T = _straight_drive(400)
+    dets = _detections_at_junctions(T, 5)
+    labels = landmarks_of(dets, 10.0, 15)
+    xs = np.array([d.xy_O[0] for d in dets])
+    assert len(set(labels)) == len(set(xs)) == 4  # junctions 0, 100, 200, 300
+    for lab in set(labels):
+        assert len(set(xs[labels == lab])) == 1
+
+
+def test_sequence_rejects_an_agreeing_false_fix_of_a_repeated_block_and_accepts_the_true_one() -> None:
+    from interkey.config import LocalizeConfig
+    from interkey.localize import consistent_fixes
+    from interkey.track.tracker import odometry_distance
+    from interkey.track.verify import verified_fixes
+
+    T = _straight_drive(400)
+    dets = _detections_at_junctions(T, 5)
+    at = {x: [d for d in dets if d.xy_O[0] == x] for x in (0.0, 100.0, 200.0)}
+    true_0 = [_match(d, T, 0.0) for d in at[0.0][:2]]
+    false_100 = [_match(d, T, BLOCK) for d in at[100.0][:2]]  # one block ahead, seen twice
+    true_200 = [_match(d, T, 0.0) for d in at[200.0][:1]]
+    matches = true_0 + false_100 + true_200
+    pairs = consistent_fixes(matches, T, min_agreeing=2, agree_m=5.0, agree_rad=math.radians(5.0), memory=10)
+    assert false_100[1].query in {f.query for f in pairs}  # the pairwise check is fooled by the second
+    cfg = LocalizeConfig(verification="sequence")
+    got = {f.query for f in verified_fixes(matches, dets, T, GRID_JUNCTIONS, odometry_distance(T), cfg)}
+    assert not got & {f.query for f in false_100}  # no other intersection agrees with it
+    assert true_200[0].query in got  # the first intersection's matches confirm it
+    assert not got & {f.query for f in true_0}  # nothing before them to confirm the first one
+    # With the map's junctions alone (no hit needed): an alignment half a block off puts the
+    # intersections seen before in the middle of blocks, the true one on junctions.
+    half = [_match(d, T, BLOCK / 2) for d in at[200.0][:1]]
+    lenient = LocalizeConfig(verification="sequence", min_hits=0)
+    assert not verified_fixes(half, dets, T, GRID_JUNCTIONS, odometry_distance(T), lenient)
+    assert verified_fixes(true_200, dets, T, GRID_JUNCTIONS, odometry_distance(T), lenient) == true_200

@@ -351,6 +351,30 @@ class LocalizeConfig(_Section):
     agree_m: float = _f(5.0, "two alignments agree when they place the vehicle this close, metres", min=0.0)
     agree_deg: float = _f(5.0, "... and their headings differ by at most this, degrees", min=0.0, max=180.0)
     memory: int = _f(10, "how many recent accepted matches a new one is checked against", min=1, max=10000)
+    verification: str = _f(
+        "pairs",
+        "which check makes an accepted match a fix: 'pairs' (min_agreeing recent matches agree) or "
+        "'sequence' (the other intersections of the last memory_m metres confirm its alignment: "
+        "interkey.track.verify)",
+        choices=("pairs", "sequence"),
+    )
+    landmark_m: float = _f(
+        10.0, "sequence: detections this close (odometry frame) are one intersection, metres", min=0.1
+    )
+    landmark_gap: int = _f(15, "sequence: ... when seen at most this many windows apart", min=1)
+    memory_m: float = _f(
+        500.0, "sequence: the intersections of this much recent travel are judged, metres", min=1.0
+    )
+    gate_per_m: float = _f(
+        0.02, "sequence: the agreement gate (agree_m) grows by this per metre between two windows", min=0.0
+    )
+    min_hits: int = _f(1, "sequence: other intersections whose matches must agree", min=0, max=100)
+    max_miss_share: float = _f(
+        0.34,
+        "sequence: most intersections (a share) that the alignment may put where the map has no junction",
+        min=0.0,
+        max=1.0,
+    )
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,8 @@ from .match import Candidate, Matcher, SiteMatch
 from .osm.read import read_map
 from .progress import ProgressFn
 from .track.register import MapGeometry, ScanPoints
-from .track.tracker import Tracking, WindowScan, track_registered
+from .track.tracker import Tracking, WindowScan, odometry_distance, track_registered
+from .track.verify import Detection, verified_fixes
 from .types import MapData, ScanSequence, Site
 
 log = logging.getLogger(__name__)
@@ -208,24 +209,37 @@ def localize_frames(
     cfg: LocalizeConfig,
     *,
     tracking: Tracking | None = None,
+    junctions_xy: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame global poses from the accepted queries (eq. 8); see :func:`interkey.localize.track`,
     or with ``tracking`` (:func:`tracking_for`) the fixes and every window's registration with the
-    map fused (:func:`interkey.track.tracker.track_registered`). Returns (N, 3) poses (NaN: none)
-    and (N,) the index of the producing query (-1: none)."""
+    map fused (:func:`interkey.track.tracker.track_registered`). Which accepted matches become
+    fixes is ``cfg.verification``'s check (``sequence`` judges each against the map's junctions
+    ``junctions_xy``, (K, 2) metres in G). Returns (N, 3) poses (NaN: none) and (N,) the index of
+    the producing query (-1: none)."""
     accepted = [
         Fix(query=r.index, centre=r.centre, available=r.available, T_G_Lc=r.T_G_Lc)
         for r in records
         if r.accepted and r.T_G_Lc is not None
     ]
-    fixes = consistent_fixes(
-        accepted,
-        T_O_L,
-        min_agreeing=cfg.min_agreeing,
-        agree_m=cfg.agree_m,
-        agree_rad=math.radians(cfg.agree_deg),
-        memory=cfg.memory,
-    )
+    if cfg.verification == "sequence":
+        fixes = verified_fixes(
+            accepted,
+            detections_of(records, T_O_L),
+            T_O_L,
+            np.zeros((0, 2)) if junctions_xy is None else junctions_xy,
+            odometry_distance(T_O_L),
+            cfg,
+        )
+    else:
+        fixes = consistent_fixes(
+            accepted,
+            T_O_L,
+            min_agreeing=cfg.min_agreeing,
+            agree_m=cfg.agree_m,
+            agree_rad=math.radians(cfg.agree_deg),
+            memory=cfg.memory,
+        )
     if tracking is not None:
         poses, src, stats = track_registered(fixes, T_O_L, tracking, causal=cfg.causal)
         log.debug("registration: %s", stats)
@@ -233,6 +247,20 @@ def localize_frames(
         poses, src = track(fixes, T_O_L, causal=cfg.causal)
     query_of = np.array([f.query for f in fixes] + [-1], dtype=np.int64)
     return poses, query_of[src]
+
+
+def detections_of(records: Sequence[QueryRecord], T_O_L: np.ndarray) -> list[Detection]:
+    """Every record's detected intersection, in the odometry frame O (for :mod:`interkey.track.verify`)."""
+    return [
+        Detection(
+            query=r.index,
+            centre=r.centre,
+            available=r.available,
+            xy_O=SE2.from_matrix(T_O_L[r.centre]).apply(np.asarray(r.detected, dtype=float).reshape(1, 2))[0],
+        )
+        for r in records
+        if r.detected is not None
+    ]
 
 
 def tracking_for(
@@ -250,22 +278,23 @@ def tracking_for(
     return Tracking(geometry=geometry, scans=scans, cfg=cfg)
 
 
-def map_geometry(data: MapData | None, db: Database, cfg: RegisterConfig) -> MapGeometry | None:
-    """The registration's map: ``data``, else the map the database was built from when that file
-    is still there; ``None`` (with a warning: the pose rides on odometry between fixes) when
-    neither is, and when ``register.enabled`` is off."""
-    if not cfg.enabled:
+def map_geometry(data: MapData | None, db: Database, cfg: Config) -> MapGeometry | None:
+    """The map of the tracking (``register.enabled``) and the sequential verification
+    (``localize.verification: sequence``): ``data``, else the map the database was built from when
+    that file is still there; ``None`` when neither feature is on, and (with a warning) when
+    neither map is at hand."""
+    if not cfg.register.enabled and cfg.localize.verification != "sequence":
         return None
     if data is None:
         source = Path(db.source) if db.source else None
         if source is None or not source.is_file():
             log.warning(
-                "registration between intersections is off: the database's map %s is not at hand",
+                "registration and sequential verification are off: the database's map %s is not at hand",
                 db.source or "(unnamed)",
             )
             return None
         data = read_map(source, projection=db.projection)
-    return MapGeometry.build(data, cfg)
+    return MapGeometry.build(data, cfg.register)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -347,12 +376,15 @@ def run(
     database's source file, :func:`map_geometry`). ``cfg``'s describe settings must be the
     database's (:class:`~interkey.match.Matcher` refuses others, naming the keys)."""
     matcher = Matcher(db, cfg)
-    geometry = map_geometry(map_data, db, cfg.register)
+    geometry = map_geometry(map_data, db, cfg)
     cache = KeyframeCache(seq, cfg)
     sites = detect_queries(seq, cfg, progress=progress, cache=cache)
     records = match_queries(sites, matcher, cfg.match, prior_xy=prior_xy)
     tracking = tracking_for(sites, geometry, cfg.register)
-    poses, source = localize_frames(records, seq.odometry, cfg.localize, tracking=tracking)
+    junctions = geometry.junctions if geometry is not None else None
+    poses, source = localize_frames(
+        records, seq.odometry, cfg.localize, tracking=tracking, junctions_xy=junctions
+    )
     return RunResult(
         queries=tuple(records),
         poses=poses,

@@ -178,11 +178,15 @@ def evaluate_sites(
     """Match the same detected sites with every method of ``bundle``, localize and evaluate."""
     gt = ground_truth_in(seq, bundle.projection)
     out: dict[str, MethodRun] = {}
-    geometry = MapGeometry.build(bundle.data, cfg.register) if cfg.register.enabled and bundle.data else None
+    wanted = cfg.register.enabled or cfg.localize.verification == "sequence"
+    geometry = MapGeometry.build(bundle.data, cfg.register) if wanted and bundle.data else None
     tracking = tracking_for(sites, geometry, cfg.register)
+    junctions = geometry.junctions if geometry is not None else None
     for name, db in bundle.databases.items():
         records = match_queries(sites, Matcher(db, cfg), cfg.match)
-        poses, source = localize_frames(records, seq.odometry, cfg.localize, tracking=tracking)
+        poses, source = localize_frames(
+            records, seq.odometry, cfg.localize, tracking=tracking, junctions_xy=junctions
+        )
         run = RunResult(queries=tuple(records), poses=poses, source=source, method=name)
         ev = evaluate_run(
             records,

@@ -72,11 +72,13 @@ class LineSamples:
 
 @dataclass(frozen=True)
 class MapGeometry:
-    """The map as the registration sees it: road centrelines of every road of
-    ``register.roads`` and building outlines (exterior and inner rings), sampled."""
+    """The map as the tracking sees it: road centrelines of every road of ``register.roads`` and
+    building outlines (exterior and inner rings), sampled; ``junctions`` (K, 2) metres in G, the
+    nodes of that road graph with three or more edges (:mod:`.verify`)."""
 
     roads: LineSamples
     buildings: LineSamples
+    junctions: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
 
     @staticmethod
     def build(data: MapData, cfg: RegisterConfig) -> MapGeometry:
@@ -97,7 +99,8 @@ class MapGeometry:
             )
         else:
             buildings = LineSamples.from_segments(np.zeros((0, 2)), np.zeros((0, 2)), cfg.map_step_m)
-        return MapGeometry(roads, buildings)
+        junctions = graph.xy[np.flatnonzero(graph.degree() >= 3)].reshape(-1, 2)
+        return MapGeometry(roads, buildings, junctions)
 
 
 @dataclass(frozen=True)
