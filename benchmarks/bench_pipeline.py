@@ -34,7 +34,7 @@ from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect, site_from
 from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
-from interkey.match import Matcher, best_over_orientations
+from interkey.match import Matcher
 from interkey.osm.read import read_map
 from interkey.sim.town import write_town
 from interkey.track.register import MapGeometry, ScanPoints, register
@@ -83,9 +83,9 @@ def main() -> None:
     db = build_database(data, cfg)
     matcher = Matcher(db, cfg)
     method = matcher.method
-    # As the pipeline does: the query in every branch orientation (or eq. 6's only), top-10 over all.
+    # As the pipeline does: the query in every branch orientation (or eq. 6's only), top-10 over all
+    # in one pass (Matcher.query_keypoints).
     policy = "every-branch" if cfg.match.query_orientations == "every-branch" else "smallest-angle"
-    search = lambda bits: matcher.query(bits, top_n=cfg.match.top_n)  # noqa: E731
     sim = SimulatedSequence.random(data, args.length, cfg.sim)
     keyframes = select_keyframes(sim.odometry, cfg.keyframes)
     seq = _Recorded(sim, keyframes)
@@ -105,7 +105,9 @@ def main() -> None:
             desc = _timed(lambda s=site: method.describe(s, symmetric_policy=policy), stages["describe"])
             if desc.ok:
                 _timed(
-                    lambda d=desc: best_over_orientations(d.keypoints, search, cfg.match.top_n),
+                    lambda d=desc: matcher.query_keypoints(
+                        np.stack([kp.bits for kp in d.keypoints]), top_n=cfg.match.top_n
+                    ),
                     stages["query"],
                 )
         if geometry is not None:

@@ -258,6 +258,32 @@ def test_sequence_rejects_an_agreeing_false_fix_of_a_repeated_block_and_accepts_
     # With the map's junctions alone (no hit needed): an alignment half a block off puts the
     # intersections seen before in the middle of blocks, the true one on junctions.
     half = [_match(d, T, BLOCK / 2) for d in at[200.0][:1]]
-    lenient = LocalizeConfig(verification="sequence", min_hits=0)
+    lenient = LocalizeConfig(verification="sequence", min_hits=0, max_miss_share=0.34)
     assert not verified_fixes(half, dets, T, GRID_JUNCTIONS, odometry_distance(T), lenient)
     assert verified_fixes(true_200, dets, T, GRID_JUNCTIONS, odometry_distance(T), lenient) == true_200
+
+
+def test_localize_frames_takes_the_configured_check_and_the_tracking() -> None:
+    from interkey.config import LocalizeConfig
+    from interkey.pipeline import QueryRecord, localize_frames
+
+    T = _straight_drive(400)
+    dets = _detections_at_junctions(T, 5)
+    at = {x: [d for d in dets if d.xy_O[0] == x] for x in (0.0, 100.0, 200.0)}
+    shifts = {0.0: 0.0, 100.0: BLOCK, 200.0: 0.0}  # the middle intersection matched a block ahead
+    matched = {d.query: _match(d, T, shifts[x]) for x, ds in at.items() for d in ds[:2]}
+    records = [
+        QueryRecord(
+            index=d.query, centre=d.centre, available=d.available, detected=d.xy_O - T[d.centre, :2, 3],
+            accepted=d.query in matched, T_G_Lc=matched[d.query].T_G_Lc if d.query in matched else None,
+        )
+        for d in dets
+    ]  # fmt: skip
+    false_queries = {d.query for d in at[100.0][:2]}
+    _, src_pairs = localize_frames(records, T, LocalizeConfig())
+    _, src_seq = localize_frames(
+        records, T, LocalizeConfig(verification="sequence"), junctions_xy=GRID_JUNCTIONS
+    )
+    assert set(src_pairs.tolist()) & false_queries
+    assert not set(src_seq.tolist()) & false_queries
+    assert set(src_seq.tolist()) - {-1} == {d.query for d in at[200.0][:2]}

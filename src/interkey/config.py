@@ -370,8 +370,9 @@ class LocalizeConfig(_Section):
     )
     min_hits: int = _f(1, "sequence: other intersections whose matches must agree", min=0, max=100)
     max_miss_share: float = _f(
-        0.34,
-        "sequence: most intersections (a share) that the alignment may put where the map has no junction",
+        1.0,
+        "sequence: most intersections (a share) that the alignment may put where the map has no junction "
+        "(1: no such test; on town drives a quarter of the LiDAR detections lie where the map has none)",
         min=0.0,
         max=1.0,
     )
