@@ -69,6 +69,7 @@ ADDITIONS = (
     ("every-branch query", {"match": {"query_orientations": "characteristic"}}),
     ("ratio test", {"match": {"ratio": None}}),
     ("agreeing fixes", {"localize": {"min_agreeing": 1}}),
+    ("registration between intersections", {"register": {"enabled": False}}),
 )
 """Each addition to the paper and the setting that restores the paper's behaviour."""
 

@@ -196,13 +196,9 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
         for pts0, lines, weight in classes:
             if len(pts0) == 0 or len(lines) == 0:
                 continue
-            pts = _moved(pts0, delta, centre)
-            dist, idx = lines.tree.query(pts, distance_upper_bound=gate)
-            hit = np.isfinite(dist)
-            if not hit.any():
+            p, n, r = _paired(pts0, lines, delta, centre, gate)
+            if len(r) == 0:
                 continue
-            p, n = pts[hit], lines.normal[idx[hit]]
-            r = np.einsum("ij,ij->i", n, p - lines.xy[idx[hit]])
             lever = p - centre
             J = np.column_stack((n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]))
             w = weight / (1.0 + (r / cfg.robust_m) ** 2)
@@ -233,22 +229,31 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
 
 
 def _moved(pts: np.ndarray, delta: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(n, 2) points turned by ``delta[2]`` about ``centre`` and shifted by ``delta[:2]``."""
     c, s = math.cos(delta[2]), math.sin(delta[2])
     d = pts - centre
     return np.column_stack((c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1])) + centre + delta[:2]
+
+
+def _paired(
+    pts0: np.ndarray, lines: LineSamples, delta: np.ndarray, centre: np.ndarray, gate: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points of ``pts0`` (n, 2) (frame G, before ``delta``) that have a map sample within
+    ``gate`` metres after ``delta``: their moved positions (k, 2), their samples' normals (k, 2)
+    and the residuals along them (k,), metres."""
+    pts = _moved(pts0, delta, centre)
+    dist, idx = lines.tree.query(pts, distance_upper_bound=gate)
+    hit = np.isfinite(dist)
+    p, n = pts[hit], lines.normal[idx[hit]]
+    return p, n, np.einsum("ij,ij->i", n, p - lines.xy[idx[hit]])
 
 
 def _residuals(
     classes: list[tuple[np.ndarray, LineSamples, float]], delta: np.ndarray, centre: np.ndarray, gate: float
 ) -> tuple[int, float]:
     """Inlier count and RMS of the point-to-line residuals within ``gate`` after ``delta``."""
-    res = []
-    for pts0, lines, _ in classes:
-        if len(pts0) == 0 or len(lines) == 0:
-            continue
-        pts = _moved(pts0, delta, centre)
-        dist, idx = lines.tree.query(pts, distance_upper_bound=gate)
-        hit = np.isfinite(dist)
-        res.append(np.einsum("ij,ij->i", lines.normal[idx[hit]], pts[hit] - lines.xy[idx[hit]]))
+    res = [
+        _paired(pts0, lines, delta, centre, gate)[2] for pts0, lines, _ in classes if len(pts0) and len(lines)
+    ]
     r = np.concatenate(res) if res else np.zeros(0)
     return len(r), float(np.sqrt(np.mean(r**2))) if len(r) else math.nan
