@@ -287,3 +287,26 @@ def test_localize_frames_takes_the_configured_check_and_the_tracking() -> None:
     assert set(src_pairs.tolist()) & false_queries
     assert not set(src_seq.tolist()) & false_queries
     assert set(src_seq.tolist()) - {-1} == {d.query for d in at[200.0][:2]}
+
+
+def test_tracker_holds_back_one_disagreeing_fix_while_the_map_confirms_the_track() -> None:
+    geometry = _geometry(L_ROADS, L_BUILDINGS)
+    true, odo = _drive(140, 1.0)
+    rng = np.random.default_rng(4)
+    scans = tuple(
+        WindowScan(centre=c, available=c + 10, points=_seen_from(geometry, SE2(*true[c]), rng))
+        for c in range(10, 130, 5)
+    )
+    wrong = SE2(30.0, 12.0, 0.0)
+    fixes = [
+        Fix(query=0, centre=10, available=20, T_G_Lc=SE2(*true[10])),
+        Fix(query=1, centre=50, available=60, T_G_Lc=wrong @ SE2(*true[50])),
+        Fix(query=2, centre=55, available=65, T_G_Lc=wrong @ SE2(*true[55])),  # the same junction again
+        Fix(query=3, centre=90, available=100, T_G_Lc=wrong @ SE2(*true[90])),  # another one agrees
+    ]
+    _, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, CFG))
+    assert stats.restarts == 1 and (src[60:] != 0).all()  # the paper's rule: the first wrong fix wins
+    hold = RegisterConfig(restart_after_m=20.0)
+    _, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, hold))
+    assert stats.held == 2 and stats.restarts == 1
+    assert (src[20:100] == 0).all() and (src[100:] == 3).all()

@@ -433,6 +433,15 @@ class RegisterConfig(_Section):
     drift_per_m: float = _f(
         0.02, "odometry position drift, standard deviation per metre travelled (a fraction)", min=0.0, max=1.0
     )
+    restart_after_m: float = _f(
+        0.0,
+        "a fix that disagrees with a track the map confirms restarts it only when a held-back fix at least "
+        "this far back (another intersection) agrees with it, metres (0: at once, as the paper)",
+        min=0.0,
+    )
+    confirmed_m: float = _f(
+        30.0, "the map confirms the track when a registration was applied within this travel, metres", min=0.0
+    )
     drift_deg_per_100m: float = _f(
         1.0, "odometry heading drift, standard deviation per 100 m, degrees", min=0.0
     )

@@ -6,8 +6,11 @@ next (:func:`interkey.localize.track`). Here ``A`` is a Kalman state (:mod:`.fil
 fix starts it, every later window's registration (:mod:`.register`) corrects it along the
 directions its fit constrains, and a later fix is fused when it agrees with the track (squared
 Mahalanobis distance at most ``register.gate_chi2``) and restarts the track when it does not, as
-the paper would. Everything is causal: a window's registration and fix act from the frame at
-which the window is complete (``causal``), and only on the frames after it.
+the paper would. With ``register.restart_after_m`` > 0 a disagreeing fix is held back while the
+map confirms the track (a registration applied within ``register.confirmed_m`` of travel), until
+another fix at least that far apart (another intersection) agrees with it. Everything is
+causal: a window's registration and fix act from the frame at which the window is complete
+(``causal``), and only on the frames after it.
 """
 
 from __future__ import annotations
@@ -52,13 +55,15 @@ class Tracking:
 @dataclass(frozen=True)
 class TrackStats:
     """Counts of one tracked drive: registrations ``applied``, ``refused`` by the fit's own tests,
-    ``gated`` (disagreeing with the track); fixes ``fused`` into the track and ``restarts``."""
+    ``gated`` (disagreeing with the track); fixes ``fused`` into the track, ``restarts`` and
+    ``held`` (disagreeing with a track the map confirms)."""
 
     applied: int = 0
     refused: int = 0
     gated: int = 0
     fused: int = 0
     restarts: int = 0
+    held: int = 0
 
 
 def odometry_distance(T_O_L: np.ndarray) -> np.ndarray:
@@ -103,26 +108,41 @@ def track_registered(
     source = np.full(n, -1, dtype=np.int64)
     state: AlignmentState | None = None
     last_fix = -1
-    stats = dict(applied=0, refused=0, gated=0, fused=0, restarts=0)
+    last_registered = -math.inf  # odometry distance of the latest registration applied
+    held: list[tuple[SE2, float]] = []  # disagreeing fixes held back: alignment, distance
+    stats = dict(applied=0, refused=0, gated=0, fused=0, restarts=0, held=0)
     for e, (start, centre, kind, i) in enumerate(events):
         if kind == 0:
             fix = fixes[i]
+            s = float(travelled[centre])
             A_fix = fix.T_G_Lc @ SE2.from_matrix(T_O_L[centre]).inverse()
             if state is not None:
-                state = state.moved(T_O_L[centre], travelled[centre], drift)
+                state = state.moved(T_O_L[centre], s, drift)
                 z = delta_between(state.pose(T_O_L[centre]), fix.T_G_Lc)
                 if state.mahalanobis2(z, fix_cov) <= cfg.gate_chi2:
                     state, _ = state.update(z, np.linalg.inv(fix_cov))
                     stats["fused"] += 1
                     last_fix = i
+                elif (
+                    cfg.restart_after_m > 0
+                    and s - last_registered <= cfg.confirmed_m
+                    and not _confirmed(A_fix, T_O_L[centre], s, held, fix_cov, cfg)
+                ):
+                    # The map confirms the track: one disagreeing fix does not overturn it.
+                    held.append((A_fix, s))
+                    stats["held"] += 1
                 else:
                     state = None
             if state is None:
-                state = AlignmentState.start(A_fix, T_O_L[centre], travelled[centre], _fix_sigma(cfg))
+                state = AlignmentState.start(A_fix, T_O_L[centre], s, _fix_sigma(cfg))
                 stats["restarts"] += 1
                 last_fix = i
+                held = []
         elif state is not None:
+            before = stats["applied"]
             state = _registered(state, tracking.scans[i], T_O_L, travelled, tracking, stats)
+            if stats["applied"] > before:
+                last_registered = float(travelled[centre])
         if state is None:
             continue
         first = max(start, 0)
@@ -134,6 +154,28 @@ def track_registered(
         source[frames] = last_fix
     stats["restarts"] -= 1 if stats["restarts"] else 0  # the first start is not a restart
     return poses, source, TrackStats(**stats)
+
+
+def _confirmed(
+    A_fix: SE2,
+    T_O_Lc: np.ndarray,
+    s: float,
+    held: list[tuple[SE2, float]],
+    fix_cov: np.ndarray,
+    cfg: RegisterConfig,
+) -> bool:
+    """Whether a fix held back at least ``register.restart_after_m`` of travel before (another
+    intersection, not the same one seen again) implies the same alignment as ``A_fix`` (the
+    vehicle at ``T_O_Lc`` within ``fix_cov``'s gate)."""
+    here = A_fix @ SE2.from_matrix(T_O_Lc)
+    info = np.linalg.inv(2.0 * fix_cov)
+    for A_held, s_held in held:
+        if s - s_held < cfg.restart_after_m:
+            continue
+        z = delta_between(here, A_held @ SE2.from_matrix(T_O_Lc))
+        if float(z @ info @ z) <= cfg.gate_chi2:
+            return True
+    return False
 
 
 def _registered(
