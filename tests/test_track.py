@@ -304,9 +304,11 @@ def test_tracker_holds_back_one_disagreeing_fix_while_the_map_confirms_the_track
         Fix(query=2, centre=55, available=65, T_G_Lc=wrong @ SE2(*true[55])),  # the same junction again
         Fix(query=3, centre=90, available=100, T_G_Lc=wrong @ SE2(*true[90])),  # another one agrees
     ]
-    _, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, CFG))
+    at_once = RegisterConfig(restart_after_m=0.0)
+    _, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, at_once))
     assert stats.restarts == 1 and (src[60:] != 0).all()  # the paper's rule: the first wrong fix wins
-    hold = RegisterConfig(restart_after_m=20.0)
-    _, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, hold))
+    _, src, stats = track_registered(
+        fixes, odo, Tracking(geometry, scans, RegisterConfig(restart_after_m=20.0))
+    )
     assert stats.held == 2 and stats.restarts == 1
     assert (src[20:100] == 0).all() and (src[100:] == 3).all()

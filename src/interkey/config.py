@@ -434,7 +434,7 @@ class RegisterConfig(_Section):
         0.02, "odometry position drift, standard deviation per metre travelled (a fraction)", min=0.0, max=1.0
     )
     restart_after_m: float = _f(
-        0.0,
+        20.0,
         "a fix that disagrees with a track the map confirms restarts it only when a held-back fix at least "
         "this far back (another intersection) agrees with it, metres (0: at once, as the paper)",
         min=0.0,
