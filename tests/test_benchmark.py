@@ -52,10 +52,15 @@ def test_benchmark_one_sequence(shared_data: Path, tmp_path: Path) -> None:
     assert results["meta"]["seeds"] == [0]
     assert results["data"]["07"]["intersections"] == 39  # the KITTI 00/07 map, paper preset
     assert abs(results["data"]["07"]["distance_km"] - 0.69) < 0.03  # Table I: 0.69 km
+    # The map-error floor: per sequence and frame-weighted, growing with K.
+    floor = results["data"]["07"]
+    assert 0.0 < floor["map_floor_2m"] <= floor["map_floor_5m"] <= floor["map_floor_10m"] <= 1.0
+    assert results["map_floor"]["map_floor_2m"] == floor["map_floor_2m"]
     tables = (out / "tables.md").read_text()
     assert "published (real KITTI)" in tables
     assert "| OSM Context | simulated" in tables and "| OSM Context | published" in tables
     assert "InterKey (τ 50/288)" in tables and "chance (N / map intersections)" in tables
+    assert "| map-error floor | simulated" in tables
     assert (out / "curves_07.png").is_file()
 
 

@@ -277,3 +277,10 @@ def test_pr_curve_dict_round_trip():
     back = PRCurve.from_dict(d)
     assert np.all(np.isnan(back.recall)) and back.positives == 0
     assert metrics.TOPN_REPORTED == (1, 5, 10)
+
+
+def test_map_error_floor_is_the_share_of_frames_the_map_holds_within_k():
+    gt = np.zeros((4, 2))
+    map_xy = np.array([[0.5, 0.0], [0.0, 1.9], [2.0, 0.0], [3.0, 4.0]])  # 0.5, 1.9, 2 (not < 2), 5 m off
+    assert metrics.map_error_floor(map_xy, gt, (2.0, 5.0, 10.0)) == {2.0: 0.5, 5.0: 0.75, 10.0: 1.0}
+    assert metrics.floor_key(2.0) == "map_floor_2m"

@@ -105,6 +105,13 @@ def test_table_localization():
     )
     assert _row(t, "BDF", "published (real KITTI)", "5 m").endswith("| 19.97 |")
     assert _row(t, "InterKey", "published (real KITTI)", "5 m").endswith("| 30.39 | 54.00 |")
+    floor = {"00": {"map_floor_2m": 0.8, "frames": 100}, "02": {"map_floor_2m": 0.4, "frames": 300}}
+    with_floor = report.table_localization(loc, radii=(2.0,), floor=floor)
+    assert _row(with_floor, "map-error floor", "this run", "2 m").endswith(
+        "| 80.00 | 40.00 | - | - | - | - | - | - | 50.00 |"  # (80 + 120) / 400
+    )
+    given = report.table_localization(loc, radii=(2.0,), floor=floor, floor_average={"map_floor_2m": 0.6})
+    assert _row(given, "map-error floor", "this run", "2 m").endswith("| 60.00 |")
     plain = report.table_localization(loc, published_rows=False, radii=(5.0,), fmt="text", title=None)
     lines = plain.splitlines()
     assert lines[0].split() == ["Method", "Source", "K", "00", "02", "Average"]

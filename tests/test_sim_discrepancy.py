@@ -139,3 +139,40 @@ def test_flared_mouth_is_road_in_the_world():
     plain = World.build(data, config()).ground_code(p)[0]
     assert flared == G_ROAD
     assert plain != G_ROAD
+
+
+def test_road_correspondence_carries_a_known_displacement_back_onto_the_map():
+    # The world's road is the map's moved by (1.5, -0.5) m and a car drives 2 m left of it.
+    map_xy = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 80.0]])
+    shift = np.array([1.5, -0.5])
+    corr = D.RoadCorrespondence(map_xy + shift, map_xy, np.array([[0, 1], [1, 2]]))
+    car = np.array([[30.0, 2.0], [70.0, 2.0], [98.0, 40.0]]) + shift
+    np.testing.assert_allclose(corr.map_position(car), car - shift, atol=1e-9)
+    np.testing.assert_allclose(corr.displacement(car), np.tile(shift, (3, 1)), atol=1e-9)
+
+
+def test_road_correspondence_keeps_the_side_and_the_fraction_of_a_turned_edge():
+    # The world's edge is the map's turned by 90 degrees about its start and twice as long.
+    corr = D.RoadCorrespondence(
+        np.array([[0.0, 0.0], [0.0, 20.0]]), np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[0, 1]])
+    )
+    # Half way along, 1 m right of the world's edge -> half way along, 1 m right of the map's.
+    np.testing.assert_allclose(corr.map_position(np.array([[1.0, 10.0]])), [[5.0, -1.0]], atol=1e-9)
+
+
+def test_world_roads_map_positions_follow_the_map_where_the_junctions_move():
+    roads = cross()
+    cfg = config(seed=3, junction_jitter_m=2.0, branch_angle_jitter_deg=5.0)
+    out, map_xy = D.world_roads(roads, np.ones(roads.n_edges, bool), NO_OFFSET, cfg)
+    assert len(map_xy) == out.n_nodes > roads.n_nodes  # the branches were split
+    np.testing.assert_array_equal(map_xy[: roads.n_nodes], roads.xy)
+    # Every inserted node sits on the map's cross (one coordinate 0) at a third of the reach.
+    new = map_xy[roads.n_nodes :]
+    assert np.all(np.min(np.abs(new), axis=1) < 1e-9)
+    thirds = {round(D.JUNCTION_REACH_M * f, 6) for f in (1 / 3, 2 / 3, 1)}
+    assert set(np.round(np.max(np.abs(new), axis=1), 6)) <= thirds
+    # The junction itself moved in the world; the correspondence takes it back onto the map.
+    centre = int(np.argmin(np.hypot(*roads.xy.T)))
+    corr = D.RoadCorrespondence(out.xy, map_xy, out.edges)
+    assert np.hypot(*(out.xy[centre] - roads.xy[centre])) > 0.1
+    np.testing.assert_allclose(corr.map_position(out.xy[centre : centre + 1]), [[0.0, 0.0]], atol=1e-6)

@@ -17,7 +17,9 @@ import pytest
 import shapely
 
 from interkey.config import SimConfig
+from interkey.datasets.sim import SimulatedSequence
 from interkey.errors import MapError
+from interkey.evaluation.accuracy import map_floor
 from interkey.geo import Projection
 from interkey.sim import world as W
 from interkey.sim.world.discrepancy import exact_map_config
@@ -195,3 +197,22 @@ def test_tiles_are_built_lazily_and_reused():
 def test_a_map_without_roads_is_refused():
     with pytest.raises(MapError, match="small-map: the map has no roads"):
         W.World.build(small_map(roads=False), SimConfig())
+
+
+def test_map_positions_take_the_world_offset_back_off():
+    """The map-error floor's known answer: a car 1.5 m beside the centreline of a world moved by
+    a smooth offset is placed by the map where it was before the offset moved it."""
+    cfg = bare_config(offset_sigma_m=2.0, offset_correlation_m=150.0, seed=7)
+    x = np.linspace(-120.0, 120.0, 41)
+    poses_map = np.column_stack((x, np.full_like(x, -1.5), np.zeros_like(x)))
+    field = W.OffsetField.from_config(cfg)
+    poses = field.apply_poses(poses_map)
+    seq = SimulatedSequence(small_map(), poses, np.arange(len(x), dtype=float), cfg)
+    np.testing.assert_allclose(seq.map_positions(), poses_map[:, :2], atol=0.1)
+    shift = np.hypot(*field.displacement(poses_map[:, :2]).T)
+    assert shift.min() < 2.0 < shift.max()  # the floor is neither 0 nor 1 here
+    floor = map_floor(seq, seq.world.projection, (2.0, 5.0))
+    assert set(floor) == {"map_floor_2m", "map_floor_5m"}
+    # Within one frame of the true shift's share (a shift within 0.1 m of 2 m may fall either way).
+    assert abs(floor["map_floor_2m"] - float(np.mean(shift < 2.0))) <= 1.0 / len(x)
+    assert floor["map_floor_5m"] == float(np.mean(shift < 5.0))

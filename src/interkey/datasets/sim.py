@@ -154,6 +154,16 @@ class SimulatedSequence:
         poses, times = csv_route(Path(path), data.projection)
         return cls(data, poses, times, cfg, name=name or Path(path).stem)
 
+    def map_positions(self) -> np.ndarray | None:
+        """(N, 2) float64 metres in G: where the map holds each frame's true position (carried
+        along the world's nearest drivable road onto the map's, see
+        :class:`~interkey.sim.world.discrepancy.RoadCorrespondence`); ``None`` for a world
+        without its road correspondence. What a localizer that knew every true correspondence
+        would estimate: the floor of the position error that OSM's own error allows."""
+        if self.world.roads is None:
+            return None
+        return self.world.roads.map_position(self.poses[:, :2])
+
     # -- ScanSequence protocol ---------------------------------------------------------------
 
     def __len__(self) -> int:

@@ -66,6 +66,9 @@ SEQUENCE_MAP = {
 
 PAPER_SEQUENCES = tuple(SEQUENCE_MAP)
 
+FLOOR_PREFIX = "map_floor_"
+"""The keys of the map-error floor (:func:`map_floor`) in ``results.json``."""
+
 OSM_CONTEXT = LOCALIZERS[0]
 """``"osm-context"``."""
 
@@ -173,9 +176,15 @@ class MethodRun:
 
 
 def evaluate_sites(
-    seq: ScanSequence, sites: list[QuerySite], bundle: MapBundle, cfg: Config
+    seq: ScanSequence,
+    sites: list[QuerySite],
+    bundle: MapBundle,
+    cfg: Config,
+    *,
+    extra: Mapping[str, float | int] | None = None,
 ) -> dict[str, MethodRun]:
-    """Match the same detected sites with every method of ``bundle``, localize and evaluate."""
+    """Match the same detected sites with every method of ``bundle``, localize and evaluate
+    (``extra``: figures of the sequence written beside every method's, e.g. :func:`map_floor`)."""
     gt = ground_truth_in(seq, bundle.projection)
     out: dict[str, MethodRun] = {}
     wanted = cfg.register.enabled or cfg.localize.verification == "sequence"
@@ -197,9 +206,25 @@ def evaluate_sites(
             sequence=seq.name,
             method=name,
             descriptor_bytes=db.nbytes,
+            extra=extra,
         )
         out[name] = MethodRun(run=run, evaluation=ev)
     return out
+
+
+def map_floor(seq: ScanSequence, projection: Projection, radii: Sequence[float]) -> dict[str, float]:
+    """The map-error floor of a simulated sequence (``map_floor_<K>m``, fractions of all frames,
+    :func:`interkey.evaluation.metrics.map_error_floor`): the share of frames whose true position
+    lies within K m of where the map holds it. Empty for a sequence that is not simulated (real
+    data: the map's own error there is unknown)."""
+    if not isinstance(seq, SimulatedSequence):
+        return {}
+    map_xy = seq.map_positions()
+    if map_xy is None:
+        return {}
+    gt = ground_truth_in(seq, projection)
+    floor = metrics.map_error_floor(map_xy, gt[:, :2], radii)
+    return {metrics.floor_key(k): v for k, v in floor.items()}
 
 
 def benchmark_sequence(
@@ -209,16 +234,17 @@ def benchmark_sequence(
     them; run OSM Context on the same keyframes when ``bundle`` has its map."""
     out: dict[str, MethodRun] = {}
     seen: dict[int, np.ndarray] = {}
+    floor = map_floor(seq, bundle.projection, cfg.evaluation.recall_radii_m)
     if bundle.databases:
         reader: ScanSequence = seq
         if bundle.osm_context is not None:
             reader = _ScanTap(seq, lambda k, scan: seen.setdefault(k, _osm_descriptor(scan, cfg)))
         sites = detect_queries(reader, cfg, progress=progress)
-        out.update(evaluate_sites(seq, sites, bundle, cfg))
+        out.update(evaluate_sites(seq, sites, bundle, cfg, extra=floor))
     if bundle.osm_context is not None:
         # After the intersection pass its descriptors are known: no second progress count.
         shown = None if bundle.databases else progress
-        out[OSM_CONTEXT] = evaluate_osm_context(seq, bundle, cfg, known=seen, progress=shown)
+        out[OSM_CONTEXT] = evaluate_osm_context(seq, bundle, cfg, known=seen, progress=shown, extra=floor)
     return out
 
 
@@ -229,6 +255,7 @@ def evaluate_osm_context(
     *,
     known: dict[int, np.ndarray] | None = None,
     progress: ProgressFn | None = None,
+    extra: Mapping[str, float | int] | None = None,
 ) -> MethodRun:
     """OSM Context on ``seq`` (:func:`~interkey.baselines.osm_context.localize_sequence`) and its
     evaluation: Recall@K m over every frame, as for the other methods, and in ``extra`` its
@@ -243,7 +270,8 @@ def evaluate_osm_context(
     kf_err = metrics.localization_errors(res.search.xy, kf_gt)
     cand_xy = bundle.osm_context.xy[res.search.candidates]
     stage1 = np.any(np.hypot(*np.moveaxis(cand_xy - kf_gt[:, None, :], -1, 0)) < 5.0, axis=1)
-    extra = {
+    own = {
+        **(extra or {}),
         "keyframes": len(res.keyframes),
         "keyframe_recall_5m": metrics.recall_at_k_m(kf_err, (5.0,))[5.0],
         "keyframe_stage1_5m": float(stage1.mean()) if len(stage1) else float("nan"),
@@ -258,7 +286,7 @@ def evaluate_osm_context(
         sequence=seq.name,
         method=OSM_CONTEXT,
         descriptor_bytes=4 * cfg.osm_context.bins,
-        extra=extra,
+        extra=own,
         matches_intersections=False,
     )
     return MethodRun(run=run, evaluation=ev)
@@ -358,6 +386,15 @@ def summarize(
             "frames": ev.frames,
             "intersections": intersections.get(s, 0),
             **chance[s],
+            **{k: v for k, v in ev.extra.items() if k.startswith(FLOOR_PREFIX)},
+        }
+    floors = {s: d for s, d in out["data"].items() if any(k.startswith(FLOOR_PREFIX) for k in d)}  # type: ignore[attr-defined]
+    if floors:
+        keys = sorted({k for d in floors.values() for k in d if k.startswith(FLOOR_PREFIX)})
+        weights = {s: int(d["frames"]) for s, d in floors.items()}
+        out["map_floor"] = {
+            k: metrics.weighted_average({s: float(d.get(k, math.nan)) for s, d in floors.items()}, weights)
+            for k in keys
         }
     return out
 
@@ -417,7 +454,9 @@ def render_tables(
             chance_by_seq=data, averages=matching, label=label, fmt=fmt, names=names,
         ),
         report.table_localization(
-            by_seq, label=label, fmt=fmt, names=names, averages=averages, published_rows=published
+            by_seq, label=label, fmt=fmt, names=names, averages=averages, published_rows=published,
+            floor={s: d for s, d in data.items() if any(k.startswith(FLOOR_PREFIX) for k in d)},
+            floor_average=summary.get("map_floor"),  # type: ignore[arg-type]
         ),
         report.table_data(data, label=label, fmt=fmt, published_rows=published),
     ]  # fmt: skip

@@ -428,6 +428,25 @@ def recall_key(k: float) -> str:
     return f"recall_{float(k):g}m"
 
 
+def floor_key(k: float) -> str:
+    """JSON / table key of the map-error floor at K m: 2.0 -> ``"map_floor_2m"``."""
+    return f"map_floor_{float(k):g}m"
+
+
+def map_error_floor(
+    map_xy: np.ndarray, gt_xy: np.ndarray, radii: Sequence[float] = RECALL_RADII_M
+) -> dict[float, float]:
+    """The map-error floor of Recall@K m: the share of ALL frames whose true position lies
+    strictly within K m of where the map puts it.
+
+    ``map_xy`` (F, 2) metres, frame G: where a localizer that knew every true correspondence
+    between the world and the map would place each frame (in the simulator,
+    :meth:`interkey.sim.world.discrepancy.RoadCorrespondence.map_position` of the true
+    positions); ``gt_xy`` (F, 2): the true positions. No localizer on this map can do better,
+    because it can only be as right as the map. Returns ``{K: fraction}``."""
+    return recall_at_k_m(localization_errors(map_xy, gt_xy), radii)
+
+
 @dataclass(frozen=True)
 class LocalizationResult:
     """Global-localization result of one method on one sequence (Table IV, Fig. 4).

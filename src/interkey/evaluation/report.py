@@ -27,6 +27,8 @@ from .published import PUBLISHED_LABEL, display_name
 Format = Literal["markdown", "text"]
 MISSING = "-"
 """What a table prints for a missing or NaN value."""
+FLOOR_LABEL = "map-error floor"
+"""The rows of Table IV with the Recall@K m that the map's own error allows (``map_floor_<K>m``)."""
 CHANCE_LABEL = "chance (N / map intersections)"
 """The row of the chance level of Recall@TopN."""
 
@@ -217,9 +219,11 @@ def table_localization(
     title: str | None = "Recall@K m (%) of global localization per sequence and the frame-weighted average",
     names: Mapping[str, str] | None = None,
     averages: Mapping[str, Mapping[str, Any]] | None = None,
+    floor: Mapping[str, Mapping[str, Any]] | None = None,
+    floor_average: Mapping[str, Any] | None = None,
 ) -> str:
     """Table IV: Recall@K m (%) per sequence and the frame-weighted average, one row per method
-    and K (the paper prints K = 5 m only; we add 2 m and 10 m).
+    and K (the paper prints K = 5 m only; we add 2 m and 10 m), and the map-error floor's rows.
 
     Parameters
     ----------
@@ -239,6 +243,11 @@ def table_localization(
     averages
         method key -> its "Average" dict (``recall_<K>m`` and ``recall_<K>m_std``, the spread
         of the per-seed averages), printed instead of the average computed here.
+    floor, floor_average
+        sequence -> a dict with ``map_floor_<K>m`` (:func:`metrics.floor_key`, fractions): one
+        last row per K, :data:`FLOOR_LABEL`, the Recall@K m that a localizer knowing every true
+        correspondence would reach on the map (what OSM's own error allows); its "Average" is
+        ``floor_average``'s (else the frame-weighted one of the printed sequences).
 
     The "Average" of our rows is :func:`metrics.weighted_average` over the printed sequences,
     weighted by their ``frames`` (sequences without a value skipped), as in the paper; the
@@ -272,6 +281,16 @@ def table_localization(
             p = published.TABLE_IV[m]
             cells = [_pub(p.recall_5m.get(s)) for s in sequences]
             rows.append([name, PUBLISHED_LABEL, "5 m", *cells, _pub(p.average)])
+    for k in radii if floor else ():
+        key = metrics.floor_key(k)
+        cells = [_fig(floor[s], key) if s in floor else MISSING for s in sequences]
+        if floor_average is not None:
+            avg_cell = _fig(floor_average, key)
+        else:
+            values = {s: _fraction(floor[s].get(key)) for s in sequences if s in floor}
+            weights = {s: int(floor[s].get("frames", 0)) for s in sequences if s in floor}
+            avg_cell = pct(metrics.weighted_average(values, weights))
+        rows.append([FLOOR_LABEL, label, f"{k:g} m", *cells, avg_cell])
     header = ["Method", "Source", "K", *sequences, "Average"]
     return render_table(header, rows, fmt=fmt, align="lll" + "r" * (len(sequences) + 1), title=title)
 

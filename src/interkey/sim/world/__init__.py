@@ -82,6 +82,7 @@ from .constants import (
     TILE_M,
     TILE_SHIFT,
 )
+from .discrepancy import RoadCorrespondence
 from .offset import OffsetField
 from .raster import RasterView, World
 from .solids import Crowns, Solids
@@ -114,6 +115,7 @@ __all__ = [
     "Crowns",
     "OffsetField",
     "RasterView",
+    "RoadCorrespondence",
     "Solids",
     "World",
     "map_extent",

@@ -46,7 +46,7 @@ from .constants import (
     TILE_M,
     stream_rng,
 )
-from .discrepancy import driveways, forecourts, junction_flares, perturb_roads
+from .discrepancy import RoadCorrespondence, driveways, forecourts, junction_flares, world_roads
 from .offset import OffsetField
 from .solids import (
     K_BUSH,
@@ -159,14 +159,15 @@ def _polygons(geom: shapely.Geometry) -> list[shapely.Polygon]:
 @dataclass(frozen=True)
 class WorldParts:
     """What a build produces, in frame G: the offset field, the map's extent (4,), the ground
-    polygons per code in paint order, the solids in draw order and the crowns (see
-    :class:`~interkey.sim.world.World`)."""
+    polygons per code in paint order, the solids in draw order, the crowns and the world's
+    drivable roads with their map positions (see :class:`~interkey.sim.world.World`)."""
 
     offset: OffsetField
     extent: np.ndarray
     ground: list[tuple[int, np.ndarray]]
     solids: Solids
     crowns: Crowns
+    roads: RoadCorrespondence
 
 
 def build_parts(data: MapData, cfg: SimConfig, *, clear_path: np.ndarray | None = None) -> WorldParts:
@@ -192,7 +193,10 @@ class _Builder:
         widths = np.array([road_width(w) for w in roads.ways], dtype=float)
         drive = np.array([way_kind(w) == "drive" for w in roads.ways], dtype=bool)
         drive_edge = drive[roads.edge_way] & (widths[roads.edge_way] > 0)
-        self.roads = perturb_roads(roads, drive_edge, self.offset, self.cfg)
+        self.roads, roads_map_xy = world_roads(roads, drive_edge, self.offset, self.cfg)
+        # Inserted edges keep their way, so the drivable ones follow from the way again.
+        world_drive = drive[self.roads.edge_way] & (widths[self.roads.edge_way] > 0)
+        correspondence = RoadCorrespondence(self.roads.xy, roads_map_xy, self.roads.edges[world_drive])
         self.xy = self.roads.xy
         self._streets(self.roads)
         if self.carriageway.is_empty and self.paths.is_empty:
@@ -218,7 +222,10 @@ class _Builder:
         if clear_path is not None:
             solids, crowns = _clear(solids, crowns, np.asarray(clear_path, dtype=float).reshape(-1, 2))
         ground = self._ground_layers(areas)
-        return WorldParts(offset=self.offset, extent=self.extent, ground=ground, solids=solids, crowns=crowns)
+        return WorldParts(
+            offset=self.offset, extent=self.extent, ground=ground, solids=solids, crowns=crowns,
+            roads=correspondence,
+        )  # fmt: skip
 
     # -- streets -------------------------------------------------------------------------------
 

@@ -14,6 +14,8 @@ most private paved ground (driveways, forecourts). Each effect here is one confi
   junction node moved (``junction_jitter_m``) and every branch turned about its junction
   (``branch_angle_jitter_deg``), both fading out over :data:`JUNCTION_REACH_M` along the branch
   (nodes are inserted on long edges so that the road bends instead of jumping).
+* :class:`RoadCorrespondence` -- where the map holds each point of the world's roads (the
+  map-error floor of the benchmark: what OSM's own error allows a localizer).
 * :func:`junction_flares` -- carriageway widened towards each junction (``junction_flare_m``).
 * :func:`driveways` -- paved strips from the property line to the houses (``driveway_spacing_m``).
 * :func:`forecourts` -- paved aprons between the street and large buildings (``forecourt_share``).
@@ -22,7 +24,7 @@ most private paved ground (driveways, forecourts). Each effect here is one confi
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -72,7 +74,15 @@ def local_offset(cfg: SimConfig) -> OffsetField | None:
 
 
 def perturb_roads(roads: RoadGraph, drive_edge: np.ndarray, offset: OffsetField, cfg: SimConfig) -> RoadGraph:
-    """The road graph in the world (frame G, metres).
+    """The road graph in the world (frame G, metres): :func:`world_roads` without the map
+    positions of its nodes."""
+    return world_roads(roads, drive_edge, offset, cfg)[0]
+
+
+def world_roads(
+    roads: RoadGraph, drive_edge: np.ndarray, offset: OffsetField, cfg: SimConfig
+) -> tuple[RoadGraph, np.ndarray]:
+    """The road graph in the world (frame G, metres) and where the map holds each of its nodes.
 
     Parameters
     ----------
@@ -88,7 +98,10 @@ def perturb_roads(roads: RoadGraph, drive_edge: np.ndarray, offset: OffsetField,
     Returns
     -------
     The graph with world positions ``xy``; edges near junctions split by new nodes (ids
-    negative, after the map's), each keeping the way of the edge it came from.
+    negative, after the map's), each keeping the way of the edge it came from. And (N', 2)
+    float64 metres, frame G: the map position of every node of that graph (a map node's own
+    position; a node inserted on an edge, the point at the same fraction of the map's edge), so
+    that a world edge and its map edge correspond point for point (:class:`RoadCorrespondence`).
     """
     xy_map = np.asarray(roads.xy, dtype=float)
     xy = offset.apply(xy_map)
@@ -96,12 +109,13 @@ def perturb_roads(roads: RoadGraph, drive_edge: np.ndarray, offset: OffsetField,
     if local is not None:
         xy = xy + local.displacement(xy_map)
     if cfg.junction_jitter_m <= 0 and cfg.branch_angle_jitter_deg <= 0:
-        return replace(roads, xy=xy)
+        return replace(roads, xy=xy), xy_map.copy()
     rng = stream_rng(cfg.seed, S_DISCREPANCY, 2)
     edges = [tuple(e) for e in np.asarray(roads.edges)]
     edge_way = list(np.asarray(roads.edge_way))
     drive = list(np.asarray(drive_edge, dtype=bool))
     pts = [p for p in xy]
+    map_pts = [p for p in xy_map]
     adj: dict[int, list[int]] = {}
     for i, (a, b) in enumerate(edges):
         if drive[i]:
@@ -118,7 +132,7 @@ def perturb_roads(roads: RoadGraph, drive_edge: np.ndarray, offset: OffsetField,
         centre = pts[j].copy()
         moves[j] = moves.get(j, np.zeros(2)) + shift
         for e0, turn in zip(list(adj[j]), turns, strict=True):
-            for node, dist in _branch(j, e0, edges, edge_way, drive, pts, adj, is_junction):
+            for node, dist in _branch(j, e0, edges, edge_way, drive, pts, map_pts, adj, is_junction):
                 w = max(0.0, 1.0 - dist / JUNCTION_REACH_M)
                 if w <= 0:
                     continue
@@ -130,13 +144,69 @@ def perturb_roads(roads: RoadGraph, drive_edge: np.ndarray, offset: OffsetField,
         pts[node] = pts[node] + d
     n_new = len(pts) - roads.n_nodes
     ids = np.concatenate((np.asarray(roads.node_ids), -1 - np.arange(n_new) - np.abs(roads.node_ids).max()))
-    return RoadGraph(
+    graph = RoadGraph(
         node_ids=ids.astype(np.int64),
         xy=np.asarray(pts, dtype=float).reshape(-1, 2),
         edges=np.asarray(edges, dtype=np.int64).reshape(-1, 2),
         edge_way=np.asarray(edge_way, dtype=np.int64),
         ways=roads.ways,
     )
+    return graph, np.asarray(map_pts, dtype=float).reshape(-1, 2)
+
+
+@dataclass(frozen=True)
+class RoadCorrespondence:
+    """Where the map holds each point of the world's roads: the world's drivable road graph and,
+    node for node, the map's (:func:`world_roads`).
+
+    ``world_xy`` and ``map_xy`` (N, 2) float64 metres, frame G; ``edges`` (E, 2) int64 node
+    indices of the drivable edges. A world edge and its map edge correspond point for point (the
+    same fraction along both), and a point beside a world edge corresponds to the point at the
+    same signed distance beside the map edge: a car 2 m right of the world's centreline is, on
+    the map, 2 m right of the map's."""
+
+    world_xy: np.ndarray
+    map_xy: np.ndarray
+    edges: np.ndarray
+
+    def map_position(self, xy: np.ndarray) -> np.ndarray:
+        """(M, 2) world positions (metres, G) -> (M, 2) where the map puts them: each point is
+        carried along its nearest drivable world edge onto the corresponding map edge. Where a
+        localizer that knew every true correspondence of the roads would place the point.
+
+        Raises ``ValueError`` when the world has no drivable edge."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if len(self.edges) == 0:
+            raise ValueError("the world has no drivable road to carry positions onto the map")
+        a, b = self.world_xy[self.edges[:, 0]], self.world_xy[self.edges[:, 1]]
+        tree = shapely.STRtree(shapely.linestrings(np.stack((a, b), axis=1)))
+        src, nearest = tree.query_nearest(shapely.points(xy), all_matches=False)
+        e = np.empty(len(xy), dtype=np.int64)
+        e[src] = nearest
+        wa, wb = a[e], b[e]
+        ma, mb = self.map_xy[self.edges[e, 0]], self.map_xy[self.edges[e, 1]]
+        t, side = _along_and_beside(xy, wa, wb)
+        d = mb - ma
+        length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)[:, None]
+        normal = np.column_stack((-d[:, 1], d[:, 0])) / length
+        return ma + t[:, None] * d + side[:, None] * normal
+
+    def displacement(self, xy: np.ndarray) -> np.ndarray:
+        """(M, 2) world positions -> (M, 2) world minus map position, metres: the error that the
+        map itself imposes on a localizer at each point (:meth:`map_position`)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return xy - self.map_position(xy)
+
+
+def _along_and_beside(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the fraction t in [0, 1] of the foot of ``p`` (M, 2) on segment ``a``-``b`` and
+    the signed distance of ``p`` from the segment's line (left positive), metres."""
+    d = b - a
+    length2 = np.maximum((d * d).sum(axis=1), 1e-24)
+    v = p - a
+    t = np.clip((v * d).sum(axis=1) / length2, 0.0, 1.0)
+    side = (d[:, 0] * v[:, 1] - d[:, 1] * v[:, 0]) / np.sqrt(length2)
+    return t, side
 
 
 def _branch(
@@ -146,12 +216,13 @@ def _branch(
     edge_way: list[int],
     drive: list[bool],
     pts: list[np.ndarray],
+    map_pts: list[np.ndarray],
     adj: dict[int, list[int]],
     is_junction: set[int],
 ) -> list[tuple[int, float]]:
     """Nodes (index, path distance from junction ``j``, metres) of the branch that leaves ``j``
     by edge ``e0``, up to :data:`JUNCTION_REACH_M` or the next junction. Long edges are split
-    (in place: ``edges``, ``pts``, ``adj`` grow) so that the branch has a node every third of
+    (in place: ``edges``, ``pts``, ``map_pts``, ``adj`` grow) so that the branch has a node every third of
     the reach and one at the reach, where its deformation ends."""
     out: list[tuple[int, float]] = []
     cur, e, dist = j, e0, 0.0
@@ -167,6 +238,7 @@ def _branch(
             t = (want - dist) / seg
             new = len(pts)
             pts.append(pts[cur] + t * (pts[nxt] - pts[cur]))
+            map_pts.append(map_pts[cur] + t * (map_pts[nxt] - map_pts[cur]))
             edges[e] = (cur, new) if a == cur else (new, cur)
             edges.append((new, nxt))
             edge_way.append(edge_way[e])

@@ -22,6 +22,7 @@ from ...geo import Projection
 from ...types import MapData
 from .builder import build_parts
 from .constants import CELL_M, G_TERRAIN, M_CROWN, M_NONE, MATERIAL_EXTINCTION, TILE_CELLS, TILE_M, TILE_SHIFT
+from .discrepancy import RoadCorrespondence
 from .offset import OffsetField
 from .solids import KIND_NAMES, Crowns, Solids
 
@@ -34,6 +35,8 @@ class World:
     """A simulated world in the map frame G (see the module docstring). Build with :meth:`build`.
 
     Attributes: ``projection`` (of the map), ``cfg``, ``offset`` (:class:`OffsetField`),
+    ``roads`` (:class:`~.discrepancy.RoadCorrespondence`: the drivable roads as they lie in the
+    world and where the map holds them; ``None`` for a world made without them),
     ``extent`` (4,) ``xmin, ymin, xmax, ymax`` of the map's data in G (trajectories must stay
     inside), ``counts`` (how many objects of each kind the world holds) and ``source``."""
 
@@ -48,10 +51,12 @@ class World:
         solids: Solids,
         crowns: Crowns,
         source: str,
+        roads: RoadCorrespondence | None = None,
     ) -> None:
         self.projection = projection
         self.cfg = cfg
         self.offset = offset
+        self.roads = roads
         self.extent = np.asarray(extent, dtype=float)
         self.source = source
         self._ground = [(code, geoms, shapely.STRtree(geoms)) for code, geoms in ground if len(geoms)]
@@ -99,6 +104,7 @@ class World:
         world = cls(
             projection=data.projection, cfg=cfg, offset=parts.offset, extent=parts.extent,
             ground=parts.ground, solids=parts.solids, crowns=parts.crowns, source=data.source,
+            roads=parts.roads,
         )  # fmt: skip
         log.info("%s: world built: %s", data.source, world.counts)
         return world
