@@ -12,8 +12,8 @@ from interkey.config import Config
 from interkey.database import Database
 from interkey.errors import DatabaseError, InterkeyError
 from interkey.hamming import HammingIndex
-from interkey.match import Candidate, Matcher, accept
-from synthetic import keypoint_database
+from interkey.match import Candidate, Matcher, accept, yaw_turns
+from synthetic import keypoint_database, synthetic_site
 
 
 def _db(bits: np.ndarray, method: str = "interkey", xy: np.ndarray | None = None, yaw=None) -> Database:
@@ -231,3 +231,65 @@ def test_batches_on_threads_equal_one_by_one() -> None:
     one = [m.query(row, top_n=5, prior_xy=p, prior_radius_m=400.0) for row, p in zip(q, priors, strict=True)]
     many = m.query_batch(q, top_n=5, prior_xy=priors, prior_radius_m=400.0, threads=3)
     assert [[c.index for c in r] for r in many] == [[c.index for c in r] for r in one]
+
+
+def _turned_config(deg: float, steps: int = 2) -> Config:
+    cfg = Config()
+    return cfg.replace(match=dataclasses.replace(cfg.match, yaw_search_deg=deg, yaw_search_steps=steps))
+
+
+def test_yaw_turns_put_zero_first_and_are_off_at_zero_degrees():
+    assert yaw_turns(
+        Config().replace(match=dataclasses.replace(Config().match, yaw_search_deg=0.0)).match
+    ) == (0.0,)
+    got = np.degrees(yaw_turns(_turned_config(3.0, 2).match))
+    np.testing.assert_allclose(got, [0.0, 1.5, -1.5, 3.0, -3.0])
+
+
+def test_orientation_refinement_recovers_a_characteristic_orientation_a_few_degrees_off():
+    """The map keypoint's orientation is 3.5 degrees off the query's (what eq. 6 gives when a
+    branch is seen in part): described in its own orientation the query is many bits away; turned
+    by the refinement's nearest turn (+2.8 degrees) it is about as near as the exact one, and the
+    turn is the yaw the fix gets."""
+    from interkey.describe.mitigate import mitigate_site
+    from interkey.describe.pattern import encode, set_pixel_offsets
+    from interkey.methods import get_method
+
+    cfg = Config()
+    site = synthetic_site(np.radians([5, 115, 230]), modality="lidar")
+    method = get_method("interkey", cfg)
+    (kp,) = method.describe(site, symmetric_policy="smallest-angle").keypoints
+    mit = mitigate_site(site, cfg.describe)
+    offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.describe.outer_radius_m)
+    off = math.radians(3.5)
+    map_bits = np.stack([encode(offsets, kp.pose.yaw + off, cfg.describe), np.zeros(36, np.uint8)])
+    db = _db(map_bits, yaw=[0.0, 0.0])
+    plain = Matcher(db, cfg).site_matcher(_turned_config(0.0).match)(site)
+    refined = Matcher(db, cfg).site_matcher(_turned_config(2.8).match)(site)
+    exact = int(np.bitwise_count(encode(offsets, kp.pose.yaw + off, cfg.describe) ^ map_bits[0]).sum())
+    assert exact == 0
+    d_plain, d_refined = plain.candidates[0].distance, refined.candidates[0].distance
+    assert plain.candidates[0].index == refined.candidates[0].index == 0
+    assert d_plain >= 12  # measured 20 of 288 bits: the outer rings' cells moved under the imprint
+    assert d_refined <= d_plain / 3  # measured 5: within 0.7 degrees of the exact turn
+    assert refined.keypoint.pose.yaw == pytest.approx(kp.pose.yaw + math.radians(2.8))
+    assert plain.keypoint.pose.yaw == pytest.approx(kp.pose.yaw)
+
+
+def test_scan_context_refinement_finds_a_turn_below_one_sector():
+    """Scan Context's shifts find turns of whole 6 degree sectors; a site turned by half a sector
+    (3 degrees) is found by the same refinement as InterKey's (measured: 24 bits of 480 without,
+    9 with it; the unturned site is 0: the rest is the turned lines' pixels)."""
+    from interkey.methods import get_method
+
+    cfg = Config()
+    method = get_method("scan-context", cfg)
+    site = synthetic_site(np.radians([5, 115, 230]), modality="map")
+    turned = synthetic_site(np.radians([5, 115, 230]), modality="lidar", rotation_rad=math.radians(3.0))
+    db = _db(np.stack([method.describe(site).keypoints[0].bits]), "scan-context")
+    plain = Matcher(db, cfg).site_matcher(_turned_config(0.0).match)(turned)
+    refined = Matcher(db, cfg).site_matcher(_turned_config(3.0).match)(turned)
+    assert plain.candidates[0].distance >= 16
+    assert refined.candidates[0].distance <= plain.candidates[0].distance / 2
+    # +3 and -3 degrees (then one sector more) tie; the first turn wins.
+    assert refined.keypoint.pose.yaw == pytest.approx(math.radians(3.0))

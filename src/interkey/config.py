@@ -313,6 +313,17 @@ class MatchConfig(_Section):
         "(beyond the paper): in every branch orientation, and the best match over all of them counts",
         choices=("characteristic", "every-branch"),
     )
+    yaw_search_deg: float = _f(
+        0.0,
+        "orientation refinement (beyond the paper): the query is also described turned by up to this many "
+        "degrees either way (InterKey's ring 8 has 5.6 degree cells) and its best distance over the turns "
+        "counts; every method alike (0: the paper, one orientation per branch)",
+        min=0.0,
+        max=45.0,
+    )
+    yaw_search_steps: int = _f(
+        2, "orientation refinement: turns on each side, evenly spaced up to yaw_search_deg", min=1, max=20
+    )
     ratio: float | None = _f(
         0.85,
         "distinctiveness test (beyond the paper): accept only when the best distance is at most this "

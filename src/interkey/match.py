@@ -16,7 +16,13 @@ comparable. On the candidates it decides (:meth:`Matcher.site_matcher`): the bes
 over all query orientations (:meth:`Matcher.query_keypoints`), accepted when its distance is within
 the method's threshold (:func:`accept`, Sec. III-D2: tau^h for InterKey; each baseline has its
 own, :func:`~interkey.methods.decision_threshold`) and, beyond the paper, when it is distinctive
-(:func:`distinctive`).
+(:func:`distinctive`). Beyond the paper too, a query's orientation can be refined
+(``match.yaw_search_deg``, :func:`yaw_turns`): every orientation is also described turned by a
+few degrees, so that a characteristic orientation that eq. 6 got a few degrees wrong (a branch
+seen in part) no longer moves the imprint across the 5.6 degree cells of the outer ring; the best
+distance over the turns counts, and the turn that gave it is the refined yaw of the fix. Every
+method gets the same turns (Scan Context's below its 6 degree sectors, whose shifts it already
+searches).
 """
 
 from __future__ import annotations
@@ -94,6 +100,16 @@ def distinctive(cands: tuple[Candidate, ...], ratio: float | None) -> bool:
         return True
     others = [c.distance for c in cands[1:] if c.node_id != cands[0].node_id]
     return not others or cands[0].distance <= ratio * min(others)
+
+
+def yaw_turns(cfg: MatchConfig) -> tuple[float, ...]:
+    """The turns (radians) of a query's orientation refinement: 0 first (it wins ties), then
+    +-k/steps of ``cfg.yaw_search_deg`` for k = 1..``cfg.yaw_search_steps``; ``(0.0,)`` when the
+    search is off (0 degrees, the paper)."""
+    if cfg.yaw_search_deg <= 0:
+        return (0.0,)
+    step = math.radians(cfg.yaw_search_deg) / cfg.yaw_search_steps
+    return (0.0, *(sign * k * step for k in range(1, cfg.yaw_search_steps + 1) for sign in (1.0, -1.0)))
 
 
 def decide(cands: tuple[Candidate, ...], cfg: MatchConfig, *, threshold: int | None = None) -> bool:
@@ -217,7 +233,8 @@ class Matcher:
         self, cfg: MatchConfig, *, prior_xy: np.ndarray | None = None
     ) -> Callable[[Site], SiteMatch]:
         """Match one LiDAR site with the options of ``cfg``: described in every branch
-        orientation or in the characteristic one only (``cfg.query_orientations``), the top
+        orientation or in the characteristic one only (``cfg.query_orientations``), each also
+        turned by the orientation refinement's small turns (:func:`yaw_turns`), the top
         ``cfg.top_n`` over all of them, and the decision of :func:`decide`.
 
         ``prior_xy`` (2,) metres in G: a rough position (GNSS, cellular); it needs
@@ -228,18 +245,26 @@ class Matcher:
             "every-branch" if cfg.query_orientations == "every-branch" else "smallest-angle"
         )
         radius = cfg.prior_radius_m if prior_xy is not None else None
-        return partial(self._match_site, policy=policy, cfg=cfg, prior_xy=prior_xy, prior_radius_m=radius)
+        return partial(
+            self._match_site,
+            policy=policy,
+            turns=yaw_turns(cfg),
+            cfg=cfg,
+            prior_xy=prior_xy,
+            prior_radius_m=radius,
+        )
 
     def _match_site(
         self,
         site: Site,
         *,
         policy: SymmetricPolicy,
+        turns: tuple[float, ...],
         cfg: MatchConfig,
         prior_xy: np.ndarray | None,
         prior_radius_m: float | None,
     ) -> SiteMatch:
-        desc = self.method.describe(site, symmetric_policy=policy)
+        desc = self.method.describe(site, symmetric_policy=policy, turns=turns)
         if not desc.ok:
             return SiteMatch(reason=desc.reason)
         bits = np.stack([kp.bits for kp in desc.keypoints])

@@ -56,8 +56,17 @@ class DescriptorMethod(Protocol):
     sections: tuple[str, ...]
     threshold_key: str
 
-    def describe(self, site: Site, *, symmetric_policy: SymmetricPolicy | None = None) -> Description:
-        """Keypoints of a site (the policy matters to InterKey only)."""
+    def describe(
+        self,
+        site: Site,
+        *,
+        symmetric_policy: SymmetricPolicy | None = None,
+        turns: tuple[float, ...] = (0.0,),
+    ) -> Description:
+        """Keypoints of a site (the policy matters to InterKey and BRISK only); with ``turns``
+        (radians) each keypoint also turned by each of them, orientation-major (a query's
+        orientation refinement, :func:`interkey.match.yaw_turns`; a map site is described with
+        ``(0.0,)``)."""
         ...
 
     def index(self, db: np.ndarray) -> BinaryIndex:
@@ -122,11 +131,16 @@ class InterKeyMethod(_Base):
         super().__init__(cfg)
         self.nbytes = n_bytes(interkey_cells_per_ring(cfg.describe.rings, cfg.describe.base_cells))
 
-    def describe(self, site: Site, *, symmetric_policy: SymmetricPolicy | None = None) -> Description:
+    def describe(
+        self,
+        site: Site,
+        *,
+        symmetric_policy: SymmetricPolicy | None = None,
+        turns: tuple[float, ...] = (0.0,),
+    ) -> Description:
         policy = default_policy(site, self.cfg.describe) if symmetric_policy is None else symmetric_policy
-        return describe_mitigated(
-            self._mitigate(site, self.cfg.describe.outer_radius_m), self.cfg.describe, policy
-        )
+        mit = self._mitigate(site, self.cfg.describe.outer_radius_m)
+        return describe_mitigated(mit, self.cfg.describe, policy, turns=turns)
 
 
 class ScanContextMethod(_Base):
@@ -139,9 +153,15 @@ class ScanContextMethod(_Base):
         super().__init__(cfg)
         self.nbytes = scan_context.descriptor_bytes(cfg.baselines)
 
-    def describe(self, site: Site, *, symmetric_policy: SymmetricPolicy | None = None) -> Description:
+    def describe(
+        self,
+        site: Site,
+        *,
+        symmetric_policy: SymmetricPolicy | None = None,
+        turns: tuple[float, ...] = (0.0,),
+    ) -> Description:
         mit = self._mitigate(site, self.cfg.baselines.scan_context_radius_m)
-        return scan_context.describe_mitigated(mit, self.cfg.baselines)
+        return scan_context.describe_mitigated(mit, self.cfg.baselines, turns=turns)
 
     def index(self, db: np.ndarray) -> BinaryIndex:
         return scan_context.ShiftedHammingIndex(db, self.cfg.baselines)
@@ -166,14 +186,29 @@ class BriskMethod(_Base):
     nbytes = brisk.NBYTES
     threshold_key = "brisk_threshold"
 
-    def describe(self, site: Site, *, symmetric_policy: SymmetricPolicy | None = None) -> Description:
+    def describe(
+        self,
+        site: Site,
+        *,
+        symmetric_policy: SymmetricPolicy | None = None,
+        turns: tuple[float, ...] = (0.0,),
+    ) -> Description:
         mit = self._mitigate(site, brisk.pattern_extent_m(self.cfg.baselines.brisk_radius_m))
-        if self.cfg.baselines.brisk_orientation == "gradient" or not mit.ok or mit.refined is None:
+        if not mit.ok or mit.refined is None:
             return brisk.describe_mitigated(mit, self.cfg.baselines)
-        policy = default_policy(site, self.cfg.describe) if symmetric_policy is None else symmetric_policy
-        ori = determine_orientation(mit.refined, mit.centroids, self.cfg.describe.symmetry_threshold, policy)
-        angles, sym = ori.angles, ori.symmetric
-        return brisk.describe_mitigated(mit, self.cfg.baselines, orientations=angles, symmetric=sym)
+        if self.cfg.baselines.brisk_orientation == "gradient":
+            own = brisk.describe_mitigated(mit, self.cfg.baselines)
+            if turns == (0.0,) or not own.keypoints:
+                return own
+            angles, sym = (own.keypoints[0].pose.yaw,), False
+        else:
+            policy = default_policy(site, self.cfg.describe) if symmetric_policy is None else symmetric_policy
+            ori = determine_orientation(
+                mit.refined, mit.centroids, self.cfg.describe.symmetry_threshold, policy
+            )
+            angles, sym = ori.angles, ori.symmetric
+        turned = tuple(a + t for a in angles for t in turns)
+        return brisk.describe_mitigated(mit, self.cfg.baselines, orientations=turned, symmetric=sym)
 
 
 _REGISTRY: dict[str, type[_Base]] = {

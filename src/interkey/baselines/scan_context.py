@@ -38,22 +38,27 @@ def descriptor_bytes(cfg: BaselinesConfig) -> int:
     return n_bytes(cells_per_ring(cfg))
 
 
-def encode(offsets: np.ndarray, cfg: BaselinesConfig) -> np.ndarray:
+def encode(offsets: np.ndarray, cfg: BaselinesConfig, yaw: float = 0.0) -> np.ndarray:
     """Packed Scan Context of set-pixel ``offsets`` (N, 2), metres from the pattern centre in
-    frame S. Returns (60,) uint8 by default."""
+    frame S, sector 0 starting at ``yaw`` radians (0: the site frame's +x axis). Returns (60,)
+    uint8 by default."""
     cells = cells_per_ring(cfg)
-    idx = polar_cells(offsets, cfg.scan_context_radius_m, cells, 0.0)
+    idx = polar_cells(offsets, cfg.scan_context_radius_m, cells, yaw)
     return pack_cells(idx, int(cells.sum()))
 
 
-def describe_mitigated(mit: Mitigation, cfg: BaselinesConfig) -> Description:
+def describe_mitigated(
+    mit: Mitigation, cfg: BaselinesConfig, *, turns: tuple[float, ...] = (0.0,)
+) -> Description:
     """One keypoint at the refined point with yaw 0 (the site frame's axes), or the mitigation's
-    reason."""
+    reason; with ``turns`` (radians) one keypoint per turn, its grid turned by it (the
+    orientation refinement below one sector's width, :func:`interkey.match.yaw_turns`)."""
     if not mit.ok or mit.refined is None:
         return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
     offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.scan_context_radius_m)
-    kp = Keypoint(bits=encode(offsets, cfg), pose=SE2(float(mit.refined[0]), float(mit.refined[1]), 0.0))
-    return Description((kp,), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
+    x, y = float(mit.refined[0]), float(mit.refined[1])
+    kps = tuple(Keypoint(bits=encode(offsets, cfg, t), pose=SE2(x, y, t)) for t in turns)
+    return Description(kps, reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
 
 
 def shifted(query: np.ndarray, cfg: BaselinesConfig) -> np.ndarray:

@@ -50,16 +50,23 @@ def describe(
     return describe_mitigated(mit, cfg, policy)
 
 
-def describe_mitigated(mit: Mitigation, cfg: DescribeConfig, policy: SymmetricPolicy) -> Description:
-    """Steps 2 and 3 of :func:`describe` on an already mitigated site."""
+def describe_mitigated(
+    mit: Mitigation, cfg: DescribeConfig, policy: SymmetricPolicy, *, turns: tuple[float, ...] = (0.0,)
+) -> Description:
+    """Steps 2 and 3 of :func:`describe` on an already mitigated site.
+
+    ``turns`` (radians): each characteristic orientation is also encoded turned by each of them
+    (the orientation refinement of a query, :func:`interkey.match.yaw_turns`), keypoints ordered
+    orientation-major in the order of ``turns``; ``(0.0,)`` is the paper's."""
     if not mit.ok or mit.refined is None:
         return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
     ori = determine_orientation(mit.refined, mit.centroids, cfg.symmetry_threshold, policy)
     offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.outer_radius_m)
     x, y = float(mit.refined[0]), float(mit.refined[1])
     keypoints = tuple(
-        Keypoint(bits=encode(offsets, yaw, cfg), pose=SE2(x, y, yaw), symmetric=ori.symmetric)
+        Keypoint(bits=encode(offsets, yaw + turn, cfg), pose=SE2(x, y, yaw + turn), symmetric=ori.symmetric)
         for yaw in ori.angles
+        for turn in turns
     )
     return Description(keypoints, reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
 
