@@ -3,12 +3,13 @@
 A drive through the embedded town is simulated first (not timed) and its keyframe scans held in
 memory, so the numbers are those of a system that receives scans from a sensor: for each window,
 accumulate (one new keyframe enters the cache, as in steady state), imprint (rasterise, close /
-open, thin, prune), detect, describe (every branch orientation, the default), query (top-10 over
-the orientations against the town's database), register (the window's centreline and building
-points thinned and aligned with the map around the true pose, ``register.enabled``; the
-Kalman update after it is a few 3 x 3 products and not timed).
+open, thin, prune), detect, describe (every branch orientation, the default, each turned by the
+orientation refinement's turns), query (top-10 over all of them against the town's database, in
+one pass), register (the window's centreline and building points thinned and aligned with the map
+around the true pose, ``register.enabled``; the Kalman update after it is a few 3 x 3 products and
+not timed).
 
-    python -m benchmarks.bench_pipeline [--length 1500] [--seed 0]
+    python -m benchmarks.bench_pipeline [--length 1500] [--seed 0] [--yaw-search DEG]
 
 Prints the median and the 90th percentile of each stage and of their sum, and the machine.
 """
@@ -16,6 +17,7 @@ Prints the median and the 90th percentile of each stage and of their sum, and th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import time
@@ -34,7 +36,7 @@ from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect, site_from
 from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
-from interkey.match import Matcher
+from interkey.match import Matcher, yaw_turns
 from interkey.osm.read import read_map
 from interkey.sim.town import write_town
 from interkey.track.register import MapGeometry, ScanPoints, register
@@ -72,20 +74,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--length", type=float, default=1500.0, help="drive length, metres")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--yaw-search", type=float, default=None, help="match.yaw_search_deg (default: the configuration's)"
+    )
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import cv2
 
     cv2.setNumThreads(1)
     cfg = Config()
+    if args.yaw_search is not None:
+        cfg = cfg.replace(match=dataclasses.replace(cfg.match, yaw_search_deg=args.yaw_search))
     with TemporaryDirectory() as tmp:
         data = read_map(write_town(Path(tmp) / "town.osm", seed=args.seed))
     db = build_database(data, cfg)
     matcher = Matcher(db, cfg)
     method = matcher.method
-    # As the pipeline does: the query in every branch orientation (or eq. 6's only), top-10 over all
-    # in one pass (Matcher.query_keypoints).
+    # As the pipeline does: the query in every branch orientation (or eq. 6's only), each turned
+    # by the orientation refinement's turns, top-10 over all of them in one pass.
     policy = "every-branch" if cfg.match.query_orientations == "every-branch" else "smallest-angle"
+    turns = yaw_turns(cfg.match)
     sim = SimulatedSequence.random(data, args.length, cfg.sim)
     keyframes = select_keyframes(sim.odometry, cfg.keyframes)
     seq = _Recorded(sim, keyframes)
@@ -102,14 +110,12 @@ def main() -> None:
         imprints = _timed(lambda c=cloud: make_imprints(c, cfg), stages["imprint"])
         site = site_from(_timed(lambda i=imprints: detect(i, cfg), stages["detect"]))
         if site is not None:
-            desc = _timed(lambda s=site: method.describe(s, symmetric_policy=policy), stages["describe"])
+            desc = _timed(
+                lambda s=site: method.describe(s, symmetric_policy=policy, turns=turns), stages["describe"]
+            )
             if desc.ok:
-                _timed(
-                    lambda d=desc: matcher.query_keypoints(
-                        np.stack([kp.bits for kp in d.keypoints]), top_n=cfg.match.top_n
-                    ),
-                    stages["query"],
-                )
+                bits = np.stack([kp.bits for kp in desc.keypoints])
+                _timed(lambda b=bits: matcher.query_keypoints(b, top_n=cfg.match.top_n), stages["query"])
         if geometry is not None:
 
             def registered(i=imprints, c=win.centre) -> object:
@@ -120,6 +126,7 @@ def main() -> None:
         totals.append(sum(v[-1] for k, v in stages.items() if len(v) > before[k]))
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one thread used")
     print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")
+    print(f"orientation refinement: {cfg.match.yaw_search_deg:g} degrees, {len(turns)} turns per orientation")
     print(f"{'stage':<12}{'median ms':>11}{'p90 ms':>9}{'n':>6}")
     for k, v in stages.items():
         if v:
