@@ -151,13 +151,16 @@ def test_road_correspondence_carries_a_known_displacement_back_onto_the_map():
     np.testing.assert_allclose(corr.displacement(car), np.tile(shift, (3, 1)), atol=1e-9)
 
 
-def test_road_correspondence_keeps_the_side_and_the_fraction_of_a_turned_edge():
+def test_road_correspondence_moves_a_point_with_the_road_point_at_the_same_fraction():
     # The world's edge is the map's turned by 90 degrees about its start and twice as long.
     corr = D.RoadCorrespondence(
         np.array([[0.0, 0.0], [0.0, 20.0]]), np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[0, 1]])
     )
-    # Half way along, 1 m right of the world's edge -> half way along, 1 m right of the map's.
-    np.testing.assert_allclose(corr.map_position(np.array([[1.0, 10.0]])), [[5.0, -1.0]], atol=1e-9)
+    # Half way along the world's edge (0, 10) is half way along the map's (5, 0): a point 1 m
+    # beside it moves by the same (-5, 10) m displacement.
+    p = np.array([[1.0, 10.0], [0.0, 30.0]])  # the second beyond the end: the end's displacement
+    np.testing.assert_allclose(corr.displacement(p), [[-5.0, 10.0], [-10.0, 20.0]], atol=1e-9)
+    np.testing.assert_allclose(corr.map_position(p), [[6.0, 0.0], [10.0, 10.0]], atol=1e-9)
 
 
 def test_world_roads_map_positions_follow_the_map_where_the_junctions_move():

@@ -161,20 +161,19 @@ class RoadCorrespondence:
 
     ``world_xy`` and ``map_xy`` (N, 2) float64 metres, frame G; ``edges`` (E, 2) int64 node
     indices of the drivable edges. A world edge and its map edge correspond point for point (the
-    same fraction along both), and a point beside a world edge corresponds to the point at the
-    same signed distance beside the map edge: a car 2 m right of the world's centreline is, on
-    the map, 2 m right of the map's."""
+    same fraction along both). A point off the road moves with the nearest point of the road:
+    its displacement is that point's (the car's own lateral place in the street is the same in
+    both; a point tens of metres from any mapped road, where a trajectory leaves the map's
+    network, is not swung round by a branch's turn)."""
 
     world_xy: np.ndarray
     map_xy: np.ndarray
     edges: np.ndarray
 
-    def map_position(self, xy: np.ndarray) -> np.ndarray:
-        """(M, 2) world positions (metres, G) -> (M, 2) where the map puts them: each point is
-        carried along its nearest drivable world edge onto the corresponding map edge. Where a
-        localizer that knew every true correspondence of the roads would place the point.
-
-        Raises ``ValueError`` when the world has no drivable edge."""
+    def displacement(self, xy: np.ndarray) -> np.ndarray:
+        """(M, 2) world positions (metres, G) -> (M, 2) world minus map position of the nearest
+        point of the world's drivable roads, metres: the error that the map itself imposes on a
+        localizer at each point. Raises ``ValueError`` when the world has no drivable edge."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         if len(self.edges) == 0:
             raise ValueError("the world has no drivable road to carry positions onto the map")
@@ -185,28 +184,23 @@ class RoadCorrespondence:
         e[src] = nearest
         wa, wb = a[e], b[e]
         ma, mb = self.map_xy[self.edges[e, 0]], self.map_xy[self.edges[e, 1]]
-        t, side = _along_and_beside(xy, wa, wb)
-        d = mb - ma
-        length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)[:, None]
-        normal = np.column_stack((-d[:, 1], d[:, 0])) / length
-        return ma + t[:, None] * d + side[:, None] * normal
+        t = _fraction_along(xy, wa, wb)[:, None]
+        return (wa + t * (wb - wa)) - (ma + t * (mb - ma))
 
-    def displacement(self, xy: np.ndarray) -> np.ndarray:
-        """(M, 2) world positions -> (M, 2) world minus map position, metres: the error that the
-        map itself imposes on a localizer at each point (:meth:`map_position`)."""
+    def map_position(self, xy: np.ndarray) -> np.ndarray:
+        """(M, 2) world positions (metres, G) -> (M, 2) where the map puts them
+        (:meth:`displacement` taken off): where a localizer that knew every true correspondence
+        of the roads would place each point."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return xy - self.map_position(xy)
+        return xy - self.displacement(xy)
 
 
-def _along_and_beside(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, the fraction t in [0, 1] of the foot of ``p`` (M, 2) on segment ``a``-``b`` and
-    the signed distance of ``p`` from the segment's line (left positive), metres."""
+def _fraction_along(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(M,) the fraction t in [0, 1] of the foot of each row of ``p`` (M, 2) on segment
+    ``a``-``b`` (rows of (M, 2))."""
     d = b - a
     length2 = np.maximum((d * d).sum(axis=1), 1e-24)
-    v = p - a
-    t = np.clip((v * d).sum(axis=1) / length2, 0.0, 1.0)
-    side = (d[:, 0] * v[:, 1] - d[:, 1] * v[:, 0]) / np.sqrt(length2)
-    return t, side
+    return np.clip(((p - a) * d).sum(axis=1) / length2, 0.0, 1.0)
 
 
 def _branch(
