@@ -90,3 +90,20 @@ def test_set_pixel_offsets_are_pixel_centres_within_the_radius():
     off = pattern.set_pixel_offsets(img, np.array([0.0, 0.0]), 0.1, 2.0)
     assert off.shape == (1, 2)
     assert off[0] == pytest.approx([0.05, -0.05])
+
+
+def test_encoding_many_turns_at_once_equals_one_by_one():
+    cfg = DescribeConfig()
+    rng = np.random.default_rng(5)
+    offsets = rng.uniform(-45.0, 45.0, (3000, 2))  # some beyond R^o = 40 m
+    yaws = (0.0, 0.3, -0.3, 2.0, math.pi)
+    many = pattern.encode_turned(offsets, yaws, cfg)
+    assert many.shape == (5, 36)
+    for row, yaw in zip(many, yaws, strict=True):
+        np.testing.assert_array_equal(
+            row,
+            pattern.pack_cells(
+                pattern.polar_cells(offsets, 40.0, pattern.interkey_cells_per_ring(8, 8), yaw, centred=True),
+                288,
+            ),
+        )

@@ -314,15 +314,15 @@ class MatchConfig(_Section):
         choices=("characteristic", "every-branch"),
     )
     yaw_search_deg: float = _f(
-        0.0,
+        5.6,
         "orientation refinement (beyond the paper): the query is also described turned by up to this many "
-        "degrees either way (InterKey's ring 8 has 5.6 degree cells) and its best distance over the turns "
+        "degrees either way (one cell of InterKey's ring 8) and its best distance over the turns "
         "counts; every method alike (0: the paper, one orientation per branch)",
         min=0.0,
         max=45.0,
     )
     yaw_search_steps: int = _f(
-        2, "orientation refinement: turns on each side, evenly spaced up to yaw_search_deg", min=1, max=20
+        4, "orientation refinement: turns on each side, evenly spaced up to yaw_search_deg", min=1, max=20
     )
     ratio: float | None = _f(
         0.85,

@@ -22,7 +22,7 @@ from ..geo import SE2
 from ..types import Description, Keypoint, Site
 from .mitigate import REASON_EMPTY, REASON_FEW_BRANCHES, Mitigation, mitigate_site
 from .orient import POLICIES, Orientation, SymmetricPolicy, determine_orientation
-from .pattern import encode, set_pixel_offsets
+from .pattern import encode_turned, set_pixel_offsets
 
 
 def default_policy(site: Site, cfg: DescribeConfig | None = None) -> SymmetricPolicy:
@@ -63,10 +63,11 @@ def describe_mitigated(
     ori = determine_orientation(mit.refined, mit.centroids, cfg.symmetry_threshold, policy)
     offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.outer_radius_m)
     x, y = float(mit.refined[0]), float(mit.refined[1])
+    yaws = tuple(yaw + turn for yaw in ori.angles for turn in turns)
+    bits = encode_turned(offsets, yaws, cfg)
     keypoints = tuple(
-        Keypoint(bits=encode(offsets, yaw + turn, cfg), pose=SE2(x, y, yaw + turn), symmetric=ori.symmetric)
-        for yaw in ori.angles
-        for turn in turns
+        Keypoint(bits=b, pose=SE2(x, y, yaw), symmetric=ori.symmetric)
+        for b, yaw in zip(bits, yaws, strict=True)
     )
     return Description(keypoints, reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
 

@@ -84,7 +84,21 @@ def polar_cells(
     ``radius_m``; angles are measured counter-clockwise from ``orientation_rad``, where the first
     cell of each ring starts (``centred=False``) or has its middle (``centred=True``). Returns
     (N,) int64 cell indices in [0, Q), or -1 for points at or beyond the radius."""
+    return polar_cells_turned(offsets, radius_m, cells_per_ring, (orientation_rad,), centred=centred)[0]
+
+
+def polar_cells_turned(
+    offsets: np.ndarray,
+    radius_m: float,
+    cells_per_ring: np.ndarray,
+    orientations_rad: tuple[float, ...] | np.ndarray,
+    *,
+    centred: bool = False,
+) -> np.ndarray:
+    """:func:`polar_cells` at each of K orientations: (K, N) int64. Radii and angles of the
+    points are computed once (a query described in many orientations and turns)."""
     offsets = np.asarray(offsets, dtype=float).reshape(-1, 2)
+    orient = np.asarray(orientations_rad, dtype=float).reshape(-1)
     cells = np.asarray(cells_per_ring, dtype=np.int64)
     rings = len(cells)
     first = np.concatenate(([0], np.cumsum(cells)[:-1]))
@@ -92,12 +106,13 @@ def polar_cells(
     ring = np.floor(rho * (rings / radius_m)).astype(np.int64)
     inside = ring < rings
     ring_in = ring[inside]
-    phi = np.mod(np.arctan2(offsets[inside, 1], offsets[inside, 0]) - orientation_rad, 2.0 * math.pi)
+    angle = np.arctan2(offsets[inside, 1], offsets[inside, 0])
     n = cells[ring_in]
-    turns = phi * n / (2.0 * math.pi) + (0.5 if centred else 0.0)
+    phi = np.mod(angle[None, :] - orient[:, None], 2.0 * math.pi)
+    turns = phi * (n / (2.0 * math.pi)) + (0.5 if centred else 0.0)
     cell = np.mod(np.floor(turns).astype(np.int64), n)
-    out = np.full(len(offsets), -1, dtype=np.int64)
-    out[inside] = first[ring_in] + cell
+    out = np.full((len(orient), len(offsets)), -1, dtype=np.int64)
+    out[:, inside] = first[ring_in] + cell
     return out
 
 
@@ -138,8 +153,19 @@ def encode(offsets: np.ndarray, orientation_rad: float, cfg: DescribeConfig) -> 
 
     ``offsets`` (N, 2) metres, frame S: the set pixels of the combined imprint relative to the
     refined point (:func:`set_pixel_offsets`); ``orientation_rad`` is the characteristic orientation."""
+    return encode_turned(offsets, (orientation_rad,), cfg)[0]
+
+
+def encode_turned(
+    offsets: np.ndarray, orientations_rad: tuple[float, ...], cfg: DescribeConfig
+) -> np.ndarray:
+    """:func:`encode` at each of K orientations (e.g. every branch's, each turned by the
+    orientation refinement): (K, 36) uint8, the points' polar coordinates computed once."""
     cells = interkey_cells_per_ring(cfg.rings, cfg.base_cells)
-    idx = polar_cells(
-        offsets, cfg.outer_radius_m, cells, orientation_rad, centred=cfg.cell_alignment == "centred"
+    idx = polar_cells_turned(
+        offsets, cfg.outer_radius_m, cells, orientations_rad, centred=cfg.cell_alignment == "centred"
     )
-    return pack_cells(idx, n_bits(cells))
+    q = n_bits(cells)
+    bits = np.zeros((len(idx), q + 1), dtype=bool)  # column q collects the points outside (-1)
+    bits[np.arange(len(idx))[:, None], np.where(idx >= 0, idx, q)] = True
+    return np.packbits(bits[:, :q], axis=1, bitorder="big")
