@@ -67,6 +67,7 @@ ADDITIONS = (
     ("footprint fill", {"lidar": {"fill_footprint": False}}),
     ("map keypoints in every branch orientation", {"describe": {"map_orientations": "characteristic"}}),
     ("every-branch query", {"match": {"query_orientations": "characteristic"}}),
+    ("orientation refinement", {"match": {"yaw_search_deg": 0.0}}),
     ("ratio test", {"match": {"ratio": None}}),
     ("agreeing fixes", {"localize": {"min_agreeing": 1}}),
     ("registration between intersections", {"register": {"enabled": False}}),
