@@ -312,3 +312,19 @@ def test_tracker_holds_back_one_disagreeing_fix_while_the_map_confirms_the_track
     )
     assert stats.held == 2 and stats.restarts == 1
     assert (src[20:100] == 0).all() and (src[100:] == 3).all()
+
+
+def test_map_geometry_is_absent_with_a_warning_when_the_database_map_is_gone(tmp_path, caplog) -> None:
+    import logging
+    from types import SimpleNamespace
+
+    from interkey.config import Config
+    from interkey.pipeline import map_geometry, tracking_for
+
+    db = SimpleNamespace(source=str(tmp_path / "gone.osm"), projection=None)
+    with caplog.at_level(logging.WARNING):
+        assert map_geometry(None, db, Config()) is None
+    assert "gone.osm" in caplog.text and "not at hand" in caplog.text
+    off = Config().replace(register=RegisterConfig(enabled=False))
+    assert map_geometry(None, db, off) is None  # nothing asked for: no map read, no warning
+    assert tracking_for([], _geometry(L_ROADS), off.register) is None
