@@ -21,7 +21,7 @@ def _worker_state() -> dict[str, object]:
 def test_workers_without_malloc_trim_and_profiler() -> None:
     from dask.distributed import Client
 
-    with local_cluster(1, dashboard_address=None) as cluster, Client(cluster) as client:
+    with local_cluster(1) as cluster, Client(cluster) as client:
         (state,) = client.run(_worker_state).values()
     assert state["pid"] != os.getpid()  # a separate worker process
     # glibc's dynamic mmap threshold stays on (Dask's default sets the trim threshold)

@@ -13,7 +13,7 @@ import pytest
 
 from interkey.datasets.frames import forward_share, odometry_frame_problem
 from interkey.datasets.kitti import KittiSequence
-from interkey.datasets.kitti360 import ORIGIN_LAT, ORIGIN_LON
+from interkey.datasets.kitti360 import ORIGIN_LAT, ORIGIN_LON, read_kitti360_poses
 from interkey.datasets.readers import SequenceOptions, detect_format, open_sequence
 from interkey.errors import InputFileError, InterkeyError, SequenceError
 from interkey.geo import EARTH_RADIUS_M
@@ -158,6 +158,15 @@ def test_kitti360_odometry_files_and_refusals(tmp_path: Path, caplog: pytest.Log
     (tmp_path / "calibration" / "calib_cam_to_velo.txt").write_text("1 2 3\n")
     with pytest.raises(InputFileError, match=r"calib_cam_to_velo\.txt: line 1: expected 12"):
         open_sequence(d["path"], options=SequenceOptions(odometry="ground-truth"))
+
+
+@pytest.mark.parametrize("frame", ["1e303", "2.5", "-3"])
+def test_kitti360_poses_refuse_a_frame_number_that_is_no_index(tmp_path: Path, frame: str) -> None:
+    # 1e303 was found by `make fuzz`: the cast to int64 overflowed with a RuntimeWarning
+    path = tmp_path / "poses.txt"
+    path.write_text(f"{frame} 1 0 0 1.5 0 1 0 2.5 0 0 1 0.1\n7 1 0 0 2.5 0 1 0 3.5 0 0 1 0.1\n")
+    with pytest.raises(InputFileError, match=r"poses\.txt: line 1: frame number .* is not a frame index"):
+        read_kitti360_poses(path)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -340,6 +340,9 @@ def read_kitti360_poses(path: Path) -> tuple[np.ndarray, np.ndarray]:
             raise InputFileError(
                 path, f"line {lineno}: {len(values)} numbers; expected a frame number and 12"
             )
+        if not (values[0].is_integer() and 0 <= values[0] < 2**53):
+            # checked before the cast to int64, which a number like 1e303 would overflow
+            raise InputFileError(path, f"line {lineno}: frame number {values[0]:g} is not a frame index")
         rows.append(values)
     if not rows:
         raise InputFileError(path, "no poses")

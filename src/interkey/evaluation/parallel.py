@@ -45,7 +45,7 @@ def map_jobs(
     from ..cluster import local_cluster
 
     # memory_limit 0: the operating system's limit, not a guess per worker
-    cluster = local_cluster(min(workers, len(jobs)), dashboard_address=None, memory_limit=0)
+    cluster = local_cluster(min(workers, len(jobs)), memory_limit=0)
     try:
         with Client(cluster) as client:
             # One opaque object: Dask looks into dicts, lists and dataclasses it is given (a
