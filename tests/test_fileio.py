@@ -158,15 +158,23 @@ def test_an_interrupt_as_the_temporary_folder_is_made_leaves_nothing(
     """SIGINT arriving the moment mkdtemp has created the folder (before its name is returned),
     with another thread alive that could take the signal (as numba's and Dask's do): the folder is
     removed all the same (the interrupt is held back until the name is known)."""
+    import select
     import signal
     import tempfile
     import threading
 
     real = tempfile.mkdtemp
+    # The C-level handler writes to the wakeup fd in whichever thread the kernel chose; waiting
+    # for that byte makes the test deterministic under load (the signal is process-directed and
+    # may be taken by the other thread a while after os.kill returns).
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_w, False)
 
     def mkdtemp_then_interrupt(*args: object, **kwargs: object) -> str:
         made = real(*args, **kwargs)  # type: ignore[arg-type]
         os.kill(os.getpid(), signal.SIGINT)
+        ready, _, _ = select.select([wake_r], [], [], 10.0)
+        assert ready, "SIGINT was not delivered within 10 s"
         return made
 
     monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp_then_interrupt)
@@ -174,10 +182,19 @@ def test_an_interrupt_as_the_temporary_folder_is_made_leaves_nothing(
     other = threading.Thread(target=stop.wait, daemon=True)
     other.start()
     out = tmp_path / "out"
+    previous_fd = signal.set_wakeup_fd(wake_w)
+    # Python's own SIGINT handler, whatever this process inherited: a job started in the
+    # background by a shell (``make test &``) starts with SIGINT ignored, and then the held-back
+    # interrupt would be delivered to SIG_IGN.
+    previous_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(KeyboardInterrupt), atomic_dir(out, marker="m.json"):
             pytest.fail("the block must not run")
     finally:
+        signal.set_wakeup_fd(previous_fd)
+        signal.signal(signal.SIGINT, previous_handler)
+        os.close(wake_r)
+        os.close(wake_w)
         stop.set()
         other.join()
     assert sorted(p.name for p in tmp_path.iterdir()) == []
