@@ -40,6 +40,7 @@ from ..formats import kitti as kf
 from ..geo import Georeference
 from ..types import Scan
 from .odometry import DEFAULT_PERIOD_S, GROUND_TRUTH, load_odometry, match_by_time
+from .stored import StoredPoses
 
 __all__ = ["DEFAULT_PERIOD_S", "GROUND_TRUTH", "KittiSequence", "match_by_time"]
 
@@ -48,7 +49,7 @@ log = logging.getLogger(__name__)
 _ORTHO_TOL = 1e-2
 
 
-class KittiSequence:
+class KittiSequence(StoredPoses):
     """One KITTI / SemanticKITTI sequence folder; implements :class:`~interkey.types.ScanSequence`.
 
     Parameters
@@ -124,25 +125,6 @@ class KittiSequence:
 
     def __len__(self) -> int:
         return len(self._times)
-
-    @property
-    def odometry(self) -> np.ndarray:
-        """(N, 4, 4) float64 ``T_O_Lk``: odometry poses of the LiDAR frames."""
-        return self._odometry
-
-    @property
-    def ground_truth(self) -> np.ndarray | None:
-        """(N, 4, 4) float64 ``T_W_Lk`` (see the module docstring for W), or ``None``."""
-        return self._ground_truth
-
-    @property
-    def georef(self) -> Georeference | None:
-        return self._georef
-
-    @property
-    def times(self) -> np.ndarray:
-        """(N,) float64 seconds since the first frame."""
-        return self._times
 
     def scan_path(self, k: int) -> Path:
         return self.velodyne_dir / kf.scan_file(self._index(k))

@@ -49,6 +49,7 @@ from ..formats.kitti import read_labels, read_points
 from ..geo import EARTH_RADIUS_M, Georeference
 from ..types import Scan
 from .odometry import load_odometry
+from .stored import StoredPoses
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +66,7 @@ OXTS_TOLERANCE_M = 10.0
 """Median horizontal distance between OXTS fixes and ``poses.txt`` above which a warning is logged."""
 
 
-class Kitti360Sequence:
+class Kitti360Sequence(StoredPoses):
     """One KITTI-360 drive; implements :class:`~interkey.types.ScanSequence`.
 
     Parameters
@@ -148,23 +149,8 @@ class Kitti360Sequence:
         return len(self.frame_ids)
 
     @property
-    def odometry(self) -> np.ndarray:
-        """(N, 4, 4) float64 ``T_O_Lk``."""
-        return self._odometry
-
-    @property
-    def ground_truth(self) -> np.ndarray | None:
-        """(N, 4, 4) float64 ``T_W_Lk`` in KITTI-360's world frame, LiDAR axes; or ``None``."""
-        return self._ground_truth
-
-    @property
     def georef(self) -> Georeference:
         return GEOREFERENCE
-
-    @property
-    def times(self) -> np.ndarray:
-        """(N,) float64 seconds since the first frame."""
-        return self._times
 
     def scan_path(self, k: int) -> Path:
         return self.velodyne_dir / f"{self._raw(k):010d}.bin"

@@ -33,9 +33,9 @@ import numpy as np
 
 from ..errors import InputFileError, InterkeyError, SequenceError, clip
 from ..formats.kitti import read_calib_tr, read_georef, read_times
-from ..geo import Georeference
 from ..types import Scan
 from .odometry import DEFAULT_PERIOD_S, load_odometry, load_poses
+from .stored import StoredPoses
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,7 @@ NANOSECOND_STAMP = 1e15
 """Names (as numbers) above this are nanoseconds since the epoch, below it seconds."""
 
 
-class PointFolderSequence:
+class PointFolderSequence(StoredPoses):
     """A folder of PCD or PLY scans; implements :class:`~interkey.types.ScanSequence`.
 
     Parameters
@@ -106,25 +106,6 @@ class PointFolderSequence:
 
     def __len__(self) -> int:
         return len(self.files)
-
-    @property
-    def odometry(self) -> np.ndarray:
-        """(N, 4, 4) float64 ``T_O_Lk``."""
-        return self._odometry
-
-    @property
-    def ground_truth(self) -> np.ndarray | None:
-        """(N, 4, 4) float64 ``T_W_Lk`` from ``poses.txt``, or ``None``."""
-        return self._ground_truth
-
-    @property
-    def georef(self) -> Georeference | None:
-        return self._georef
-
-    @property
-    def times(self) -> np.ndarray:
-        """(N,) float64 seconds since the first frame."""
-        return self._times
 
     def scan(self, k: int) -> Scan:
         """Frame k's points and labels, read from its file."""

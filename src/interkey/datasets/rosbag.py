@@ -38,6 +38,7 @@ from ..types import Scan
 from .frames import odometry_frame_problem
 from .odometry import match_by_time
 from .pointfiles import scan_from_fields
+from .stored import StoredPoses
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +63,7 @@ class _Poses:
     child_frame: str
 
 
-class RosbagSequence:
+class RosbagSequence(StoredPoses):
     """A ROS 1 / ROS 2 bag or MCAP file; implements :class:`~interkey.types.ScanSequence`.
 
     Parameters
@@ -138,24 +139,6 @@ class RosbagSequence:
 
     def __len__(self) -> int:
         return len(self._times)
-
-    @property
-    def odometry(self) -> np.ndarray:
-        """(N, 4, 4) float64 ``T_O_Lk``."""
-        return self._odometry
-
-    @property
-    def ground_truth(self) -> np.ndarray | None:
-        return self._ground_truth
-
-    @property
-    def georef(self) -> Georeference | None:
-        return self._georef
-
-    @property
-    def times(self) -> np.ndarray:
-        """(N,) float64 seconds since the first cloud's header stamp."""
-        return self._times
 
     def scan(self, k: int) -> Scan:
         """Frame k's cloud, read from the bag."""
