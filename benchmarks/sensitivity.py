@@ -29,22 +29,14 @@ from interkey.evaluation import accuracy as bm
 from interkey.evaluation import metrics, report
 from interkey.evaluation.parallel import map_jobs
 from interkey.fileio import atomic_write_text
+from interkey.sim.world.discrepancy import DISCREPANCY_KEYS
 
 from .bench_sim import machine
 
 REPO = Path(__file__).resolve().parents[1]
 
 WORLD = (
-    "offset_sigma_m",
-    "local_offset_sigma_m",
-    "junction_jitter_m",
-    "branch_angle_jitter_deg",
-    "junction_flare_m",
-    "driveway_spacing_m",
-    "forecourt_share",
-    "building_jitter_m",
-    "missing_building_share",
-    "extra_building_share",
+    *DISCREPANCY_KEYS,
     "label_error_scale",
     "label_error_persistence",
     "range_noise_m",
