@@ -72,3 +72,22 @@ def test_verbose_shows_info_logs(tmp_path, capsys: pytest.CaptureFixture[str]) -
     assert code == 0 and "info: interkey.build:" in err and "tiles of" in err
     code, _, err = run_cli_capture(["-q", "build-db", str(roads), "-o", str(tmp_path / "db.npz")], capsys)
     assert code == 0 and "info:" not in err
+
+
+def test_interrupt_in_the_command_lines_set_up_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ctrl-C after the import but before the command line's handlers are in place (its set-up
+    of the app, which under load can be where a start-up interrupt lands): "interrupted", exit
+    130, no traceback."""
+    import interkey.cli as cli
+    from interkey import __main__ as entry
+
+    def interrupted(_app: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_prepare", interrupted)
+    with pytest.raises(SystemExit) as exit_info:
+        entry.main()
+    assert exit_info.value.code == 130
+    assert capsys.readouterr().err == "interrupted\n"

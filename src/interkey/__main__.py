@@ -24,10 +24,15 @@ def main() -> None:
     signal.signal(signal.SIGTERM, _terminate)
     try:
         from .cli import main as cli_main
+
+        # Inside the same guard: the command line's own set-up, before its handlers take over,
+        # is still start-up to the user.
+        cli_main()
+    except SystemExit:
+        raise
     except BaseException as exc:
         _exit_if_interrupted(exc)
         raise
-    cli_main()
 
 
 def _exit_if_interrupted(exc: BaseException) -> None:
