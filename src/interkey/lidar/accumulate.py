@@ -174,17 +174,22 @@ def free_space(xyz: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_r
     such return when that return is road and lies within ``max_range_m``, else 0 (the vehicle
     knows nothing beyond its own footprint in that direction). Returns (B,) float32 metres."""
     out = np.zeros(FREE_SPACE_BINS, np.float32)
-    r2 = xyz[:, 0] ** 2 + xyz[:, 1] ** 2
+    x, y = xyz[:, 0], xyz[:, 1]
+    r2 = x**2 + y**2
     keep = (r2 <= max_range_m**2) & (xyz[:, 2] < 0.0) & ~_label_mask(semantic, _NO_RETURN_LABELS)
     if not keep.any():
         return out
-    pts, road, r = xyz[keep], is_road[keep], np.sqrt(r2[keep])
-    b = np.floor((np.arctan2(pts[:, 1], pts[:, 0]) + np.pi) * (FREE_SPACE_BINS / (2 * np.pi)))
+    # Column by column: gathering rows of a strided (N, 3) view is several times slower.
+    road, r = is_road[keep], np.sqrt(r2[keep])
+    b = np.floor((np.arctan2(y[keep], x[keep]) + np.pi) * (FREE_SPACE_BINS / (2 * np.pi)))
     b = np.clip(b.astype(np.int64), 0, FREE_SPACE_BINS - 1)
-    # In order of range, the first return of each bin is its nearest.
+    # In order of range, the first return of each bin is its nearest: the smallest position of
+    # the bin in that order (a scatter-minimum, not a second sort).
     order = np.argsort(r)
-    bins, first = np.unique(b[order], return_index=True)
-    nearest = order[first]
+    first = np.full(FREE_SPACE_BINS, len(order), np.int64)
+    np.minimum.at(first, b[order], np.arange(len(order)))
+    bins = np.flatnonzero(first < len(order))
+    nearest = order[first[bins]]
     out[bins] = np.where(road[nearest], r[nearest], 0.0)
     return out
 
@@ -204,7 +209,8 @@ def keyframe_points(scan: Scan, cfg: Config) -> KeyframePoints:
     xyz = scan.points[:, :3]
     semantic = (scan.labels & 0xFFFF).astype(np.int64)
     lc = cfg.lidar
-    finite = np.isfinite(xyz).all(axis=1)
+    # Per column: a reduction over the strided (N, 3) view's rows is ten times slower.
+    finite = np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
     n_finite = int(np.count_nonzero(finite))
     if n_finite < len(xyz):
         xyz, semantic = xyz[finite], semantic[finite]

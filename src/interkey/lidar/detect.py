@@ -56,6 +56,29 @@ class Detection:
     position: np.ndarray | None
 
 
+HARRIS_ROW_ALIGN = 64
+"""The first row of the band :func:`harris_corners` computes is a multiple of this (see
+:func:`harris_rows`)."""
+
+
+def harris_rows(first: int, last: int, block: int, m: int) -> tuple[int, int]:
+    """The band of rows ``[r0, r1)`` of an image of ``m`` rows whose skeleton pixels all lie in
+    rows ``first..last`` outside which the Harris response is exactly 0, computed in the band
+    exactly as in the whole image.
+
+    The response of a pixel depends on the rows within ``block // 2 + 1`` of it (Sobel aperture
+    3, then the block sum), so the band keeps ``block + 3`` rows beyond the skeleton: in the
+    whole image the rows outside respond exactly 0 (the block sums are of small multiples of one
+    float32 value, exact in double in any order), and inside the band the border reflection of
+    OpenCV only ever mirrors zero rows. The band keeps the image's full width, and its first row
+    is a multiple of :data:`HARRIS_ROW_ALIGN`: OpenCV runs its last step over a continuous image
+    as one long row whose last few pixels its scalar tail computes (in double, so they differ
+    from the vector lanes' float32 in the last bit); a band that starts at a multiple of the
+    vector width ends its long row with those same pixels."""
+    r0 = max(first - block - 3, 0) // HARRIS_ROW_ALIGN * HARRIS_ROW_ALIGN
+    return r0, min(last + block + 4, m)
+
+
 def harris_corners(skeleton: np.ndarray, cfg: Config) -> np.ndarray:
     """Harris corners of an (M, M) bool centreline.
 
@@ -64,11 +87,15 @@ def harris_corners(skeleton: np.ndarray, cfg: Config) -> np.ndarray:
     ``cfg.lidar.harris_threshold`` times its maximum, and each 8-connected blob of the thresholded
     response gives one corner at its response-weighted centroid. Returns (C, 2) float64
     continuous (row, col) pixel coordinates (pixel centres at integer + 0.5)."""
-    if not skeleton.any():
+    used = np.flatnonzero(skeleton.any(axis=1))
+    if len(used) == 0:
         return np.zeros((0, 2))
     block = max(3, metres_to_pixels(cfg.lidar.harris_block_m, cfg.image.resolution) | 1)
-    response = cv2.cornerHarris(skeleton.astype(np.float32), block, 3, cfg.lidar.harris_k)
+    r0, r1 = harris_rows(used[0], used[-1], block, skeleton.shape[0])
+    response = cv2.cornerHarris(skeleton[r0:r1].astype(np.float32), block, 3, cfg.lidar.harris_k)
     peak = float(response.max())
+    if r1 - r0 < skeleton.shape[0]:
+        peak = max(peak, 0.0)  # the rows left out respond 0
     if peak <= 0.0:
         return np.zeros((0, 2))
     strong = (response > cfg.lidar.harris_threshold * peak).astype(np.uint8)
@@ -76,6 +103,7 @@ def harris_corners(skeleton: np.ndarray, cfg: Config) -> np.ndarray:
     rows, cols = pixels(strong)
     lab = labels[rows, cols]
     wgt = response[rows, cols].astype(np.float64)
+    rows = rows + r0
     total = np.bincount(lab, weights=wgt, minlength=n)[1:]
     r = np.bincount(lab, weights=wgt * (rows + 0.5), minlength=n)[1:] / total
     c = np.bincount(lab, weights=wgt * (cols + 0.5), minlength=n)[1:] / total

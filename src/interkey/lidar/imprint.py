@@ -70,16 +70,47 @@ class LidarImprints:
         return int(self.skeleton.shape[0])
 
 
+def _as_points(xy: np.ndarray) -> np.ndarray:
+    """(N, 2) points as a C-contiguous float32 or float64 array (other dtypes become float64, as
+    :func:`~interkey.geo.metric_to_pixel` converts them), so the kernels compile twice at most."""
+    xy = np.asarray(xy).reshape(-1, 2)
+    if xy.dtype not in (np.float32, np.float64):
+        xy = xy.astype(np.float64)
+    return np.ascontiguousarray(xy)
+
+
+@numba.njit(cache=True)
+def _pixel_index(x: float, y: float, m: int, resolution: float) -> int:  # pragma: no cover - compiled
+    """Flat index row * m + col of the pixel holding metric point (x, y), -1 outside the image:
+    the floor of :func:`~interkey.geo.metric_to_pixel`'s (row, col), computed with the same
+    float64 operations in the same order (so the same pixel to the last bit)."""
+    half = m / 2.0
+    r = np.floor(half - np.float64(y) / resolution)
+    c = np.floor(half + np.float64(x) / resolution)
+    # NaN fails both comparisons: outside, as its integer cast was before.
+    if 0.0 <= r < m and 0.0 <= c < m:
+        return int(r) * m + int(c)
+    return -1
+
+
+@numba.njit(cache=True)
+def _rasterize(xy: np.ndarray, m: int, resolution: float, img: np.ndarray) -> None:  # pragma: no cover
+    """Set the flat (M * M,) bool ``img`` at the pixel of every point of ``xy`` (N, 2) metres."""
+    for i in range(xy.shape[0]):
+        k = _pixel_index(xy[i, 0], xy[i, 1], m, resolution)
+        if k >= 0:
+            img[k] = True
+
+
 def rasterize(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
     """(N, 2) metric points (x, y) of an imprint's frame -> (M, M) bool, True where a pixel holds
     a point; points outside the image are dropped."""
     img = np.zeros(m * m, dtype=bool)
     if len(xy) == 0:
         return img.reshape(m, m)
-    rc = np.floor(metric_to_pixel(xy, m, resolution)).astype(np.int32).T.copy()
-    # Negative indices become huge as unsigned, so one comparison per axis bounds both sides.
-    inside = (rc[0].view(np.uint32) < m) & (rc[1].view(np.uint32) < m)
-    img[(rc[0] * m + rc[1])[inside]] = True
+    # One compiled pass: the numpy version's float64 copies and index arrays of a window's
+    # ~400 000 road points took 5 ms.
+    _rasterize(_as_points(xy), m, resolution, img)
     return img.reshape(m, m)
 
 
@@ -382,11 +413,13 @@ def footprint_mask(
         # its own rectangle instead.
         step = np.diff(xy, axis=0)
         length = np.linalg.norm(step, axis=1)
-        for a, d, n in zip(xy[:-1], step, length, strict=True):
-            if n > 0:
-                side = np.array([-d[1], d[0]]) / n * half_width_m
-                quad = np.array([a + side, a + d + side, a + d - side, a - side])
-                cv2.fillConvexPoly(img, to_cv(quad), 1, lineType=cv2.LINE_8, shift=4)
+        moved = length > 0
+        a, d, n = xy[:-1][moved], step[moved], length[moved, None]
+        side = np.column_stack((-d[:, 1], d[:, 0])) / n * half_width_m
+        # (S, 4, 2) corners of every step's rectangle, converted in one call.
+        quads = to_cv(np.stack((a + side, a + d + side, a + d - side, a - side), axis=1)).reshape(-1, 4, 2)
+        for quad in quads:
+            cv2.fillConvexPoly(img, quad, 1, lineType=cv2.LINE_8, shift=4)
     return img.astype(bool)
 
 
@@ -422,9 +455,30 @@ def persistent_pixels(
     beyond the paper, which projects every building point; ``min_keyframes = 1`` restores that."""
     if min_keyframes <= 1 or source is None or len(xy) == 0:
         return rasterize(xy, m, resolution)
+    source = np.asarray(source)
+    if source.ndim == 1 and len(source) == len(xy) and source.min() >= 0 and (np.diff(source) >= 0).all():
+        # The points come keyframe by keyframe (as accumulate gives them): a pixel's count goes up
+        # whenever a point of a keyframe it has not seen yet lands on it. No sort.
+        counts = np.zeros(m * m, np.int64)
+        _count_sources(_as_points(xy), source.astype(np.int64), m, resolution, counts)
+        return (counts >= min_keyframes).reshape(m, m)
     rc = np.floor(metric_to_pixel(xy, m, resolution)).astype(np.int64)
     inside = (rc[:, 0] >= 0) & (rc[:, 0] < m) & (rc[:, 1] >= 0) & (rc[:, 1] < m)
     idx = (rc[inside, 0] * m + rc[inside, 1]) * (int(source.max()) + 1) + source[inside]
     pixel = np.unique(idx) // (int(source.max()) + 1)
     counts = np.bincount(pixel, minlength=m * m)
     return (counts >= min_keyframes).reshape(m, m)
+
+
+@numba.njit(cache=True)
+def _count_sources(
+    xy: np.ndarray, source: np.ndarray, m: int, resolution: float, counts: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Per pixel of the flat (M * M,) ``counts``, the number of different ``source`` values among
+    the points (N, 2) metres landing on it; ``source`` (N,) non-decreasing and >= 0."""
+    last = np.full(counts.shape[0], -1, np.int64)
+    for i in range(xy.shape[0]):
+        k = _pixel_index(xy[i, 0], xy[i, 1], m, resolution)
+        if k >= 0 and last[k] != source[i]:
+            last[k] = source[i]
+            counts[k] += 1
