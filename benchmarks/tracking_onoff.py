@@ -41,6 +41,7 @@ VARIANTS: dict[str, dict[str, dict[str, object]]] = {
     "paper": {"localize": {"min_agreeing": 1}, "register": {"enabled": False}},
     "pairs": {"register": {"enabled": False}},
     "pairs+register at once": {"register": {"restart_after_m": 0.0}},
+    "pairs+register never lost": {"register": {"lost_after": 0}},
     "pairs+register": {},
     "sequence": {"localize": {"verification": "sequence"}, "register": {"enabled": False}},
     "sequence+register": {"localize": {"verification": "sequence"}},
@@ -115,22 +116,22 @@ def main() -> None:
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     rows: dict[str, list[dict[str, float]]] = {name: [] for name in VARIANTS}
-    print(f"{'variant':<24} changes to the defaults")
+    print(f"{'variant':<28} changes to the defaults")
     for name, changes in VARIANTS.items():
-        print(f"{name:<24} {changes}")
-    print(f"{'seed':<6}{'variant':<24}" + "".join(f"{k:>15}" for k in KEYS), flush=True)
+        print(f"{name:<28} {changes}")
+    print(f"{'seed':<6}{'variant':<28}" + "".join(f"{k:>15}" for k in KEYS), flush=True)
     for seed in seeds:
         res = one_seed(seed, args.length, Config(), args.cache)
         for name, r in res.items():
             rows[name].append(r)
-            print(f"{seed:<6}{name:<24}" + "".join(f"{r[k]:>15.2f}" for k in KEYS), flush=True)
+            print(f"{seed:<6}{name:<28}" + "".join(f"{r[k]:>15.2f}" for k in KEYS), flush=True)
     for name, rs in rows.items():
         cells = []
         for k in KEYS:
             v = np.array([r[k] for r in rs])
             std = v.std(ddof=1) if len(v) > 1 else float("nan")
             cells.append(f"{v.mean():>8.2f} ± {std:<4.2f}")
-        print(f"{'mean':<6}{name:<24}" + "".join(f"{c:>15}" for c in cells))
+        print(f"{'mean':<6}{name:<28}" + "".join(f"{c:>15}" for c in cells))
 
 
 if __name__ == "__main__":

@@ -156,7 +156,7 @@ def test_tracker_keeps_the_pose_on_the_map_where_odometry_drifts() -> None:
     err_paper = np.hypot(*(paper[:, :2] - true[:, :2]).T)
     err = np.hypot(*(poses[:, :2] - true[:, :2]).T)
     assert np.isnan(poses[:30]).all() and (source[30:] == 0).all()
-    assert stats.applied > 30
+    assert stats.applied > 30 and stats.lost == 0 and stats.misfit == 0
     # Frames 200.. are on the y road: across it (x) odometry alone drifts off the map, the
     # registered track stays on it; along it only the houses near the crossing constrain it, so
     # the error there grows again, but from a corrected start.
@@ -304,14 +304,53 @@ def test_tracker_holds_back_one_disagreeing_fix_while_the_map_confirms_the_track
         Fix(query=2, centre=55, available=65, T_G_Lc=wrong @ SE2(*true[55])),  # the same junction again
         Fix(query=3, centre=90, available=100, T_G_Lc=wrong @ SE2(*true[90])),  # another one agrees
     ]
-    at_once = RegisterConfig(restart_after_m=0.0)
+    # The hold rule alone (lost_after 0: a track is never dropped for its misfits).
+    at_once = RegisterConfig(restart_after_m=0.0, lost_after=0)
     _, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, at_once))
     assert stats.restarts == 1 and (src[60:] != 0).all()  # the paper's rule: the first wrong fix wins
     _, src, stats = track_registered(
-        fixes, odo, Tracking(geometry, scans, RegisterConfig(restart_after_m=20.0))
+        fixes, odo, Tracking(geometry, scans, RegisterConfig(restart_after_m=20.0, lost_after=0))
     )
     assert stats.held == 2 and stats.restarts == 1
     assert (src[20:100] == 0).all() and (src[100:] == 3).all()
+    # With the defaults the wrong track that the two agreeing fixes start is dropped once its
+    # windows stop fitting the map.
+    defaults = RegisterConfig(restart_after_m=20.0)
+    _, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, defaults))
+    assert stats.held == 2 and stats.lost == 1 and (src[20:100] == 0).all()
+    assert (src[100:] == 3).any() and (src[-10:] == -1).all()
+
+
+def test_tracker_drops_a_track_whose_windows_stop_fitting_the_map() -> None:
+    # A wrong first fix 60 m to the side of the x road: the windows' points (seen from the true
+    # poses) find no map there, so after register.lost_after such windows the track is dropped
+    # and there is no estimate until the true fix at frame 90 starts a new one.
+    geometry = _geometry(L_ROADS, L_BUILDINGS)
+    true, odo = _drive(140, 1.0)
+    rng = np.random.default_rng(5)
+    scans = tuple(
+        WindowScan(centre=c, available=c + 10, points=_seen_from(geometry, SE2(*true[c]), rng))
+        for c in range(10, 130, 5)
+    )
+    fixes = [
+        Fix(query=0, centre=10, available=20, T_G_Lc=SE2(0.0, 60.0, 0.0) @ SE2(*true[10])),
+        Fix(query=1, centre=90, available=100, T_G_Lc=SE2(*true[90])),
+    ]
+    _, src_kept, stats_kept = track_registered(
+        fixes, odo, Tracking(geometry, scans, RegisterConfig(lost_after=0))
+    )
+    # Every window before the true fix misfits (16: centres 10 .. 85); the 8 after it fit.
+    assert stats_kept.lost == 0 and stats_kept.misfit == 16 and stats_kept.applied == 8
+    assert (src_kept[20:100] == 0).all()  # never dropped: 80 frames 60 m off
+    poses, src, stats = track_registered(fixes, odo, Tracking(geometry, scans, RegisterConfig(lost_after=5)))
+    assert stats.lost == 1
+    # Windows centred at 10, 15, ... become available 10 frames later; the fifth misfit is the
+    # window of frame 30, complete at frame 40.
+    assert (src[20:40] == 0).all() and np.isnan(poses[40:100]).all() and (src[40:100] == -1).all()
+    assert (src[100:] == 1).all()
+    err = np.hypot(*(poses[100:, :2] - true[100:, :2]).T)
+    assert err.max() < 1.0  # the true track is kept: its windows fit the map
+    assert stats.applied > 0 and stats.misfit == 5
 
 
 def test_map_geometry_is_absent_with_a_warning_when_the_database_map_is_gone(tmp_path, caplog) -> None:

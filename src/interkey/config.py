@@ -453,6 +453,13 @@ class RegisterConfig(_Section):
     confirmed_m: float = _f(
         30.0, "the map confirms the track when a registration was applied within this travel, metres", min=0.0
     )
+    lost_after: int = _f(
+        3,
+        "the track is dropped (no estimate until the next fix) after this many windows in a row whose "
+        "points do not fit the map near it: too few inliers, no correspondences or too large a "
+        "correction (0: never)",
+        min=0,
+    )
     drift_deg_per_100m: float = _f(
         1.0, "odometry heading drift, standard deviation per 100 m, degrees", min=0.0
     )

@@ -166,6 +166,11 @@ class Registration:
         return self.inliers / self.points if self.points else 0.0
 
 
+TOO_FEW_POINTS = "too few points"
+"""The :attr:`Registration.reason` of a window with too few points to test the map at all (every
+other failure says the points do not fit the map there)."""
+
+
 def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: RegisterConfig) -> Registration:
     """Align ``scan`` (frame L_c) with ``geometry`` (frame G) starting from ``T_G_Lc``.
 
@@ -186,7 +191,7 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
     n_points = sum(len(p) for p, _, _ in classes)
     fail = Registration(SE2.identity(), np.zeros(3), np.zeros((3, 3)), 0, n_points, math.nan, False)
     if n_points < cfg.min_points:
-        return dataclasses.replace(fail, reason="too few points")
+        return dataclasses.replace(fail, reason=TOO_FEW_POINTS)
     delta = np.zeros(3)
     info = np.zeros((3, 3))
     gates = np.geomspace(cfg.max_distance_m, cfg.inlier_m, cfg.iterations)

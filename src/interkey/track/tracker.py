@@ -8,8 +8,11 @@ directions its fit constrains, and a later fix is fused when it agrees with the 
 Mahalanobis distance at most ``register.gate_chi2``) and restarts the track when it does not, as
 the paper would. With ``register.restart_after_m`` > 0 a disagreeing fix is held back while the
 map confirms the track (a registration applied within ``register.confirmed_m`` of travel), until
-another fix at least that far apart (another intersection) agrees with it. Everything is
-causal: a window's registration and fix act from the frame at which the window is complete
+another fix at least that far apart (another intersection) agrees with it. A track whose
+windows stop fitting the map (``register.lost_after`` registrations in a row that find too few
+inliers, no correspondences or too large a correction) is dropped: a wrong fix puts the track
+where the scans do not match the map, and no estimate is worth more to a user than a wrong one.
+Everything is causal: a window's registration and fix act from the frame at which the window is complete
 (``causal``), and only on the frames after it.
 """
 
@@ -26,7 +29,7 @@ from ..config import RegisterConfig
 from ..geo import SE2, planar
 from ..localize import Fix
 from .filter import AlignmentState, Drift, delta_between
-from .register import MapGeometry, ScanPoints, register
+from .register import TOO_FEW_POINTS, MapGeometry, ScanPoints, register
 
 log = logging.getLogger(__name__)
 
@@ -54,16 +57,20 @@ class Tracking:
 
 @dataclass(frozen=True)
 class TrackStats:
-    """Counts of one tracked drive: registrations ``applied``, ``refused`` by the fit's own tests,
-    ``gated`` (disagreeing with the track); fixes ``fused`` into the track, ``restarts`` and
-    ``held`` (disagreeing with a track the map confirms)."""
+    """Counts of one tracked drive: registrations ``applied``, ``refused`` (too few points to
+    test), ``misfit`` (the points do not fit the map near the track: too few inliers, no
+    correspondences, too large a correction), ``gated`` (disagreeing with the track); fixes
+    ``fused`` into the track, ``restarts`` and ``held`` (disagreeing with a track the map
+    confirms); tracks ``lost`` (dropped after ``register.lost_after`` misfits in a row)."""
 
     applied: int = 0
     refused: int = 0
+    misfit: int = 0
     gated: int = 0
     fused: int = 0
     restarts: int = 0
     held: int = 0
+    lost: int = 0
 
 
 def odometry_distance(T_O_L: np.ndarray) -> np.ndarray:
@@ -110,7 +117,8 @@ def track_registered(
     last_fix = -1
     last_registered = -math.inf  # odometry distance of the latest registration applied
     held: list[tuple[SE2, float]] = []  # disagreeing fixes held back: alignment, distance
-    stats = dict(applied=0, refused=0, gated=0, fused=0, restarts=0, held=0)
+    misfits = 0  # registrations in a row that found the map not where the track puts it
+    stats = dict(applied=0, refused=0, misfit=0, gated=0, fused=0, restarts=0, held=0, lost=0)
     for e, (start, centre, kind, i) in enumerate(events):
         if kind == 0:
             fix = fixes[i]
@@ -138,11 +146,18 @@ def track_registered(
                 stats["restarts"] += 1
                 last_fix = i
                 held = []
+                misfits = 0
         elif state is not None:
-            before = stats["applied"]
-            state = _registered(state, tracking.scans[i], T_O_L, travelled, tracking, stats)
-            if stats["applied"] > before:
+            state, outcome = _registered(state, tracking.scans[i], T_O_L, travelled, tracking)
+            stats[outcome] += 1
+            if outcome == "applied":
                 last_registered = float(travelled[centre])
+                misfits = 0
+            elif outcome == "misfit":
+                misfits += 1
+        if state is not None and 0 < cfg.lost_after <= misfits:
+            state, misfits, held, last_fix = None, 0, [], -1
+            stats["lost"] += 1
         if state is None:
             continue
         first = max(start, 0)
@@ -184,25 +199,23 @@ def _registered(
     T_O_L: np.ndarray,
     travelled: np.ndarray,
     tracking: Tracking,
-    stats: dict[str, int],
-) -> AlignmentState:
-    """The state after one window's registration (unchanged when the fit fails its tests or
-    disagrees with the track: odometry carries the pose then)."""
+) -> tuple[AlignmentState, str]:
+    """The state after one window's registration and what became of it: ``applied``,
+    ``refused`` (too few points to test), ``misfit`` (the fit's other tests failed: the map is not
+    where the track puts the window) or ``gated`` (a fit that disagrees with the track). The
+    state is unchanged but for its reference point unless ``applied``: odometry carries the pose."""
     cfg = tracking.cfg
     state = state.moved(T_O_L[scan.centre], travelled[scan.centre], _drift(cfg))
     reg = register(scan.points, tracking.geometry, state.pose(T_O_L[scan.centre]), cfg)
     if not reg.ok:
-        stats["refused"] += 1
-        return state
+        return state, "refused" if reg.reason == TOO_FEW_POINTS else "misfit"
     information = reg.information / cfg.point_sigma_m**2
     # The fit says nothing along its unconstrained directions: a tiny information there keeps
     # the gate's covariance finite without letting those directions pass the test.
     covariance = np.linalg.inv(information + 1e-9 * np.eye(3))
     if state.mahalanobis2(reg.delta, covariance) > cfg.gate_chi2:
-        stats["gated"] += 1
-        return state
-    stats["applied"] += 1
-    return state.update(reg.delta, information)[0]
+        return state, "gated"
+    return state.update(reg.delta, information)[0], "applied"
 
 
 def _carried(A: SE2, T_O_Lk: np.ndarray) -> np.ndarray:
