@@ -225,8 +225,8 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 46
-BRISK_THRESHOLD = 70
+SCAN_CONTEXT_THRESHOLD = 50
+BRISK_THRESHOLD = 80
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is at least InterKey's at tau^h = 50."""
