@@ -8,15 +8,27 @@ touching the image's last row and column, unsorted keyframe sources, ties).
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
 
 from interkey.config import Config
 from interkey.geo import metric_to_pixel
-from interkey.lidar.accumulate import FREE_SPACE_BINS, free_space
+from interkey.lidar.accumulate import FREE_SPACE_BINS, KeyframeCache, accumulate, free_space
 from interkey.lidar.detect import harris_corners
-from interkey.lidar.imprint import footprint_mask, persistent_pixels, pixels, rasterize
+from interkey.lidar.imprint import (
+    crossing_numbers,
+    footprint_mask,
+    persistent_pixels,
+    pixels,
+    prune_spurs,
+    rasterize,
+    thin,
+)
+from interkey.lidar.keyframes import Window
+from interkey.types import Scan
 
 
 def _plain_rasterize(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
@@ -163,3 +175,115 @@ def test_footprint_band_is_drawn_as_before() -> None:
             quad = np.array([a + side, a + d + side, a + d - side, a - side])
             cv2.fillConvexPoly(img, to_cv(quad), 1, lineType=cv2.LINE_8, shift=4)
     assert np.array_equal(footprint_mask(None, path, m, res, half), img.astype(bool))
+
+
+def _plain_prune_once(sk: np.ndarray, max_length_px: float) -> bool:
+    """One pruning pass as a pure-Python walk (the code the compiled walk replaced)."""
+    ring = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))
+    rows, cols = pixels(sk)
+    if len(rows) == 0:
+        return False
+    cn = crossing_numbers(sk, rows, cols)
+    branch = np.zeros(sk.shape, dtype=bool)
+    branch[rows[cn >= 3], cols[cn >= 3]] = True
+    h, w = sk.shape
+
+    def open_neighbours(q: tuple[int, int], seen: set[tuple[int, int]]) -> int:
+        return sum(
+            1
+            for dr, dc in ring
+            if 0 <= q[0] + dr < h
+            and 0 <= q[1] + dc < w
+            and sk[q[0] + dr, q[1] + dc]
+            and (q[0] + dr, q[1] + dc) not in seen
+        )
+
+    removed = False
+    for r0, c0 in zip(rows[cn <= 1].tolist(), cols[cn <= 1].tolist(), strict=True):
+        if not sk[r0, c0]:
+            continue
+        path, seen = [(r0, c0)], {(r0, c0)}
+        r, c, length, remove = r0, c0, 0.0, False
+        while True:
+            nbrs, hit = [], False
+            for dr, dc in ring:
+                q = (r + dr, c + dc)
+                if 0 <= q[0] < h and 0 <= q[1] < w and sk[q] and q not in seen:
+                    if branch[q]:
+                        hit = True
+                        break
+                    nbrs.append(q)
+            if hit or not nbrs:
+                remove = True
+                break
+            seen.update(nbrs)
+            path.extend(nbrs)
+            nxt = nbrs[int(np.argmax([open_neighbours(q, seen) for q in nbrs]))] if len(nbrs) > 1 else nbrs[0]
+            length += math.hypot(nxt[0] - r, nxt[1] - c)
+            if length >= max_length_px:
+                break
+            r, c = nxt
+        if remove:
+            pr, pc = zip(*path, strict=True)
+            sk[list(pr), list(pc)] = False
+            removed = True
+    return removed
+
+
+def test_compiled_spur_pruning_walks_as_the_python_walk_did() -> None:
+    rng = np.random.default_rng(4)
+    for trial in range(30):
+        # Random road surfaces (thick lines, blobs, holes) thinned: spurs, forks, staircases.
+        img = np.zeros((160, 160), np.uint8)
+        for _ in range(int(rng.integers(2, 7))):
+            p = rng.integers(0, 160, 4)
+            cv2.line(img, (int(p[0]), int(p[1])), (int(p[2]), int(p[3])), 1, int(rng.integers(1, 12)))
+        for _ in range(int(rng.integers(0, 4))):
+            cv2.circle(img, tuple(int(v) for v in rng.integers(0, 160, 2)), int(rng.integers(3, 15)), 0, -1)
+        sk = thin(img.astype(bool))
+        for limit in (3.0, 10.0, 62.5):
+            want = sk.copy()
+            for _ in range(4):
+                if not _plain_prune_once(want, limit):
+                    break
+            assert np.array_equal(prune_spurs(sk, limit), want), (trial, limit)
+
+
+def test_accumulate_writes_each_keyframe_as_the_plain_product() -> None:
+    """The keyframes moved into one preallocated array: each row is ``p @ A.T + b`` as numpy
+    computes it for that keyframe alone."""
+    rng = np.random.default_rng(5)
+
+    class Seq:
+        name = "exact"
+
+        def __init__(self) -> None:
+            yaw = np.cumsum(rng.normal(0.0, 0.05, 5))
+            self.odometry = np.stack([np.eye(4)] * 5)
+            self.odometry[:, 0, 0] = self.odometry[:, 1, 1] = np.cos(yaw)
+            self.odometry[:, 1, 0] = np.sin(yaw)
+            self.odometry[:, 0, 1] = -np.sin(yaw)
+            self.odometry[:, :3, 3] = np.cumsum(rng.normal(0.0, 3.0, (5, 3)), axis=0)
+
+        def __len__(self) -> int:
+            return 5
+
+        def scan(self, k: int) -> Scan:
+            n = 3000
+            pts = np.c_[rng.uniform(-40, 40, (n, 2)), rng.uniform(-2, 6, n), np.zeros(n)].astype(np.float32)
+            return Scan(points=pts, labels=rng.choice(np.array([40, 50, 48], np.uint32), n))
+
+    seq, cfg = Seq(), Config()
+    cache = KeyframeCache(seq, cfg)
+    cloud = accumulate(seq, Window(centre=2, frames=(0, 1, 2, 3, 4), index=2), cfg, cache=cache)
+    T_Lc_O = np.linalg.inv(seq.odometry[2])
+    roads, buildings = [], []
+    for k in range(5):
+        pts = cache.get(seq, k, cfg)
+        T = T_Lc_O @ seq.odometry[k]
+        A, b = T[:2, :3].astype(np.float32), T[:2, 3].astype(np.float32)
+        roads.append(pts.road @ A.T + b)
+        buildings.append(pts.building @ A.T + b)
+    assert np.array_equal(cloud.road, np.concatenate(roads))
+    assert np.array_equal(cloud.building, np.concatenate(buildings))
+    assert np.array_equal(cloud.building_source, np.repeat(np.arange(5), [len(b) for b in buildings]))

@@ -39,6 +39,7 @@ from __future__ import annotations
 import logging
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -197,9 +198,17 @@ def free_space(xyz: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_r
 def free_space_polygon(free_range: np.ndarray) -> np.ndarray:
     """(B,) free ranges of :func:`free_space` -> (B, 2) float64 polygon vertices (metres, the
     scan's frame): one per bin, at the bin's central azimuth."""
-    n = len(free_range)
+    cos, sin = _bin_directions(len(free_range))
+    return np.column_stack((free_range * cos, free_range * sin))
+
+
+@lru_cache(maxsize=4)
+def _bin_directions(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) float64 cosines and sines of the central azimuths of ``n`` bins (read-only: shared)."""
     a = -np.pi + (np.arange(n) + 0.5) * (2 * np.pi / n)
-    return np.column_stack((free_range * np.cos(a), free_range * np.sin(a)))
+    cos, sin = np.cos(a), np.sin(a)
+    cos.flags.writeable = sin.flags.writeable = False
+    return cos, sin
 
 
 def keyframe_points(scan: Scan, cfg: Config) -> KeyframePoints:
@@ -314,6 +323,18 @@ class KeyframeCache:
         return value
 
 
+def _moved_into(out: np.ndarray, at: int, pts: np.ndarray, A: np.ndarray, b: np.ndarray) -> int:
+    """Write ``pts @ A.T + b`` ((n, 3) float32 points, (2, 3) and (2,) float32) into rows ``at``
+    onwards of ``out`` (N, 2) float32; returns the row after them. The product is numpy's own,
+    into place; the offset is added column by column, since broadcasting a (2,) vector over
+    (n, 2) rows runs several times slower than the product itself."""
+    rows = out[at : at + len(pts)]
+    np.matmul(pts, A.T, out=rows)
+    rows[:, 0] += b[0]
+    rows[:, 1] += b[1]
+    return at + len(pts)
+
+
 def accumulate(
     seq: ScanSequence, window: Window, cfg: Config, *, cache: KeyframeCache | None = None
 ) -> Cloud:
@@ -329,27 +350,28 @@ def accumulate(
         cache = KeyframeCache(maxsize=len(window.frames))
     T_O = np.asarray(seq.odometry, dtype=np.float64)
     T_Lc_O = np.linalg.inv(T_O[window.centre])
-    roads, buildings, origins, free = [], [], [], []
-    for k in window.frames:
-        pts = cache.get(seq, k, cfg)
+    kps = [cache.get(seq, k, cfg) for k in window.frames]
+    road = np.empty((sum(len(p.road) for p in kps), 2), np.float32)
+    building = np.empty((sum(len(p.building) for p in kps), 2), np.float32)
+    n_road = n_building = 0
+    origins, free = [], []
+    for k, pts in zip(window.frames, kps, strict=True):
         T = T_Lc_O @ T_O[k]
         A = T[:2, :3].astype(np.float32)
         b = T[:2, 3].astype(np.float32)
-        roads.append(pts.road @ A.T + b)
-        buildings.append(pts.building @ A.T + b)
+        n_road = _moved_into(road, n_road, pts.road, A, b)
+        n_building = _moved_into(building, n_building, pts.building, A, b)
         origins.append(T[:2, 3])
         if len(pts.free_range):
             free.append(free_space_polygon(pts.free_range) @ T[:2, :2].T + T[:2, 3])
-    road = np.concatenate(roads) if roads else np.zeros((0, 2), np.float32)
-    building = np.concatenate(buildings) if buildings else np.zeros((0, 2), np.float32)
-    source = np.repeat(np.arange(len(buildings), dtype=np.int16), [len(b) for b in buildings])
+    source = np.repeat(np.arange(len(kps), dtype=np.int16), [len(p.building) for p in kps])
     path = None
     if cfg.lidar.fill_footprint and window.frames:
         span = T_O[window.frames[0] : window.frames[-1] + 1]
         path = np.einsum("ij,njk->nik", T_Lc_O, span)[:, :2, 3]
     return Cloud(
-        road=road.astype(np.float32, copy=False),
-        building=building.astype(np.float32, copy=False),
+        road=road,
+        building=building,
         centre=int(window.centre),
         keyframe_xy=np.asarray(origins, dtype=np.float64).reshape(-1, 2),
         building_source=source,

@@ -319,60 +319,102 @@ def _prune_once(sk: np.ndarray, max_length_px: float) -> bool:
     rows, cols = pixels(sk)
     if len(rows) == 0:
         return False
-    removed = False
     cn = crossing_numbers(sk, rows, cols)
     branch = np.zeros(sk.shape, dtype=bool)
     branch[rows[cn >= 3], cols[cn >= 3]] = True
+    ends = cn <= 1
+    return bool(_prune_walks(sk, branch, rows[ends], cols[ends], float(max_length_px), _DIAGONAL_STEP))
+
+
+_DIAGONAL_STEP = math.hypot(1.0, 1.0)
+"""The length of a diagonal step, as Python's ``math.hypot`` gives it (the walks' lengths add up
+exactly the steps the former pure-Python walk added)."""
+
+
+@numba.njit(cache=True)
+def _prune_walks(
+    sk: np.ndarray,
+    branch: np.ndarray,
+    end_rows: np.ndarray,
+    end_cols: np.ndarray,
+    max_length_px: float,
+    diag: float,
+) -> bool:  # pragma: no cover - compiled
+    """The walks of one pruning pass, from each end point in turn (raster order), on the (M, M)
+    bool skeleton ``sk`` (changed in place) with the pass's branch points ``branch``.
+
+    A walk follows the centreline from its end point, taking into the spur every not yet seen
+    neighbour (in the ring order N, NE, E, SE, S, SW, W, NW) and going on from the one with the
+    most open neighbours (the first of them on a tie), until it meets a branch point or a dead
+    end (the spur is removed) or has gone ``max_length_px`` (it stays). Returns whether anything
+    was removed."""
     m_rows, m_cols = sk.shape
-    for r0, c0 in zip(rows[cn <= 1].tolist(), cols[cn <= 1].tolist(), strict=True):
+    ring_r = np.array([-1, -1, 0, 1, 1, 1, 0, -1])
+    ring_c = np.array([0, 1, 1, 1, 0, -1, -1, -1])
+    seen = np.zeros((m_rows, m_cols), np.int64)  # the walk (counted from 1) that last saw a pixel
+    cap = 8 * (int(max_length_px) + 2) + 1
+    path_r = np.empty(cap, np.int64)
+    path_c = np.empty(cap, np.int64)
+    nb_r = np.empty(8, np.int64)
+    nb_c = np.empty(8, np.int64)
+    removed = False
+    for e in range(end_rows.shape[0]):
+        r0, c0 = end_rows[e], end_cols[e]
         if not sk[r0, c0]:
             continue  # removed already, as the far end of a short isolated piece
-        path = [(r0, c0)]
-        seen = {(r0, c0)}
+        walk = e + 1
+        seen[r0, c0] = walk
+        path_r[0], path_c[0] = r0, c0
+        n_path = 1
         r, c = r0, c0
         length = 0.0
         remove = False
         while True:
-            nbrs = []
+            n_nb = 0
             hit_branch = False
-            for dr, dc in _RING:
-                q = (r + dr, c + dc)
-                if 0 <= q[0] < m_rows and 0 <= q[1] < m_cols and sk[q] and q not in seen:
-                    if branch[q]:
+            for k in range(8):
+                qr, qc = r + ring_r[k], c + ring_c[k]
+                if 0 <= qr < m_rows and 0 <= qc < m_cols and sk[qr, qc] and seen[qr, qc] != walk:
+                    if branch[qr, qc]:
                         hit_branch = True
                         break
-                    nbrs.append(q)
-            if hit_branch or not nbrs:
+                    nb_r[n_nb], nb_c[n_nb] = qr, qc
+                    n_nb += 1
+            if hit_branch or n_nb == 0:
                 remove = True
                 break
             # A staircase step of an 8-connected line offers two neighbours at once: take both
             # into the spur, go on from the one that leads further.
-            seen.update(nbrs)
-            path.extend(nbrs)
-            nxt = (
-                nbrs[int(np.argmax([_open_neighbours(sk, q, seen) for q in nbrs]))]
-                if len(nbrs) > 1
-                else nbrs[0]
-            )
-            length += math.hypot(nxt[0] - r, nxt[1] - c)
+            if n_path + n_nb > path_r.shape[0]:
+                grown_r = np.empty(2 * path_r.shape[0] + n_nb, np.int64)
+                grown_c = np.empty(2 * path_r.shape[0] + n_nb, np.int64)
+                grown_r[:n_path], grown_c[:n_path] = path_r[:n_path], path_c[:n_path]
+                path_r, path_c = grown_r, grown_c
+            for j in range(n_nb):
+                seen[nb_r[j], nb_c[j]] = walk
+                path_r[n_path], path_c[n_path] = nb_r[j], nb_c[j]
+                n_path += 1
+            best = 0
+            if n_nb > 1:
+                most = -1
+                for j in range(n_nb):
+                    n_open = 0
+                    for k in range(8):
+                        tr, tc = nb_r[j] + ring_r[k], nb_c[j] + ring_c[k]
+                        if 0 <= tr < m_rows and 0 <= tc < m_cols and sk[tr, tc] and seen[tr, tc] != walk:
+                            n_open += 1
+                    if n_open > most:
+                        most, best = n_open, j
+            nr, nc = nb_r[best], nb_c[best]
+            length += diag if (nr != r and nc != c) else 1.0
             if length >= max_length_px:
                 break
-            r, c = nxt
+            r, c = nr, nc
         if remove:
-            pr, pc = zip(*path, strict=True)
-            sk[list(pr), list(pc)] = False
+            for j in range(n_path):
+                sk[path_r[j], path_c[j]] = False
             removed = True
     return removed
-
-
-def _open_neighbours(sk: np.ndarray, q: tuple[int, int], seen: set[tuple[int, int]]) -> int:
-    m_rows, m_cols = sk.shape
-    n = 0
-    for dr, dc in _RING:
-        t = (q[0] + dr, q[1] + dc)
-        if 0 <= t[0] < m_rows and 0 <= t[1] < m_cols and sk[t] and t not in seen:
-            n += 1
-    return n
 
 
 def centreline(surface: np.ndarray, cfg: Config) -> np.ndarray:
