@@ -19,12 +19,17 @@ from interkey.geo import metric_to_pixel
 from interkey.lidar.accumulate import FREE_SPACE_BINS, KeyframeCache, accumulate, free_space
 from interkey.lidar.detect import harris_corners
 from interkey.lidar.imprint import (
+    _GUO_HALL,
+    _guo_hall,
     crossing_numbers,
+    disk,
+    fill_small_holes,
     footprint_mask,
     persistent_pixels,
     pixels,
     prune_spurs,
     rasterize,
+    road_surface,
     thin,
 )
 from interkey.lidar.keyframes import Window
@@ -287,3 +292,45 @@ def test_accumulate_writes_each_keyframe_as_the_plain_product() -> None:
     assert np.array_equal(cloud.road, np.concatenate(roads))
     assert np.array_equal(cloud.building, np.concatenate(buildings))
     assert np.array_equal(cloud.building_source, np.repeat(np.arange(5), [len(b) for b in buildings]))
+
+
+def _plain_road_surface(raw: np.ndarray, cfg: Config) -> np.ndarray:
+    res = cfg.image.resolution
+    img = raw.astype(np.uint8)
+    img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, disk(round(cfg.lidar.closing_radius_m / res)))
+    img = fill_small_holes(img, cfg.lidar.hole_area_m2 / res**2)
+    img = cv2.morphologyEx(img, cv2.MORPH_OPEN, disk(round(cfg.lidar.opening_radius_m / res)))
+    return img.astype(bool)
+
+
+def _plain_thin(mask: np.ndarray) -> np.ndarray:
+    padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = mask
+    _guo_hall(padded, _GUO_HALL)
+    return padded[1:-1, 1:-1].astype(bool)
+
+
+def _random_roads(rng: np.random.Generator, m: int) -> np.ndarray:
+    """Thick roads with gaps, holes and speckle, some touching the image's edges."""
+    img = np.zeros((m, m), np.uint8)
+    for _ in range(int(rng.integers(1, 5))):
+        p = rng.integers(-20, m + 20, 4)
+        cv2.line(img, (int(p[0]), int(p[1])), (int(p[2]), int(p[3])), 1, int(rng.integers(3, 40)))
+    for _ in range(int(rng.integers(0, 6))):
+        cv2.circle(img, tuple(int(v) for v in rng.integers(0, m, 2)), int(rng.integers(1, 9)), 0, -1)
+    img[rng.random((m, m)) < 0.05] = 0
+    if rng.random() < 0.3:
+        img[rng.integers(0, m, 30), rng.integers(0, m, 30)] = 1
+    return img.astype(bool)
+
+
+def test_road_surface_and_thinning_of_the_bounding_box_are_those_of_the_whole_image() -> None:
+    cfg = Config()
+    rng = np.random.default_rng(6)
+    for _ in range(25):
+        raw = _random_roads(rng, 300)
+        surface = road_surface(raw, cfg)
+        assert np.array_equal(surface, _plain_road_surface(raw, cfg))
+        assert np.array_equal(thin(surface), _plain_thin(surface))
+    empty = np.zeros((50, 50), bool)
+    assert not road_surface(empty, cfg).any() and not thin(empty).any()

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal
 
+import cv2
 import numpy as np
 import pyproj
 
@@ -354,6 +355,17 @@ def _enu_transformer(lat0: float, lon0: float, alt0: float) -> pyproj.Transforme
 # ---------------------------------------------------------------------------------------------
 # Imprint pixels <-> metres. The only place that knows how an imprint is laid out.
 # ---------------------------------------------------------------------------------------------
+
+
+def pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols), each (n,) int64 in raster order, of the set pixels of an (M, M) bool or
+    uint8 image. (``np.nonzero`` takes milliseconds on a sparse 750 x 750 image; OpenCV's
+    ``findNonZero`` a few microseconds.)"""
+    pts = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask)
+    if pts is None:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pts = pts.reshape(-1, 2).astype(np.int64)
+    return pts[:, 1], pts[:, 0]
 
 
 def metric_to_pixel(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:

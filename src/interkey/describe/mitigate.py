@@ -44,13 +44,14 @@ import numpy as np
 from scipy import ndimage
 
 from ..config import DescribeConfig
-from ..geo import metric_to_pixel, pixel_centres_to_metric
+from ..geo import metric_to_pixel, pixel_centres_to_metric, pixels
 from ..types import Site
 
 REASON_EMPTY = "empty road imprint"
 REASON_FEW_BRANCHES = "fewer than two branches"
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+_EIGHT_U8 = _EIGHT.astype(np.uint8)
 _RIM_PX = 1.5  # a line crossing a circle has a pixel centre within sqrt(2) px outside it
 _LINE_SHIFT = 4  # sub-pixel bits of cv2 drawing
 
@@ -168,31 +169,41 @@ def find_branches(
     if r0 >= r1 or c0 >= c1:
         return ()
     ri, ro = inner_radius_m / resolution, outer_radius_m / resolution
-    dr = np.arange(r0, r1) + 0.5 - centre[0]
-    dc = np.arange(c0, c1) + 0.5 - centre[1]
-    d2 = dr[:, None] ** 2 + dc[None, :] ** 2  # squared pixel distances to rho_I
-    ann = road[r0:r1, c0:c1] & (d2 >= ri * ri) & (d2 <= ro * ro)
-    if not ann.any():
+
+    def dist2(rr: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        """Squared pixel distances to rho_I of the pixel centres (rows, cols of the crop)."""
+        return ((rr + r0) + 0.5 - centre[0]) ** 2 + ((cc + c0) + 0.5 - centre[1]) ** 2
+
+    # The imprint is a 1-px line: its few thousand pixels, not the crop's quarter million, are
+    # measured and tested.
+    rows, cols = pixels(road[r0:r1, c0:c1])
+    d2 = dist2(rows, cols)
+    inside = (d2 >= ri * ri) & (d2 <= ro * ro)
+    if not inside.any():
         return ()
+    rows, cols, d2 = rows[inside], cols[inside], d2[inside]
+    ann = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    ann[rows, cols] = True
     min_px = max(min_length_m / resolution, 1.0)
-    ann = _cut_at_junctions(ann, d2, ri, ro, min_px)
+    ann = _cut_at_junctions(ann, rows, cols, d2, ri, ro, min_px)
 
     labels, n = ndimage.label(ann, _EIGHT)
     if n == 0:
         return ()
-    rows, cols = np.nonzero(labels)
+    rows, cols = pixels(ann)
     lab = labels[rows, cols]
     order = np.argsort(lab, kind="stable")
     rows, cols, lab = rows[order], cols[order], lab[order]
+    d2 = dist2(rows, cols)
     bounds = np.searchsorted(lab, np.arange(1, n + 2))  # every label 1..n has a pixel
     sizes = np.diff(bounds)
-    near = np.minimum.reduceat(d2[rows, cols], bounds[:-1])
+    near = np.minimum.reduceat(d2, bounds[:-1])
     keep = (sizes >= min_px) & (near < (ri + _RIM_PX) ** 2)
     out = []
     for k in np.flatnonzero(keep):
         rr = rows[bounds[k] : bounds[k + 1]]
         cc = cols[bounds[k] : bounds[k + 1]]
-        first = int(np.argmin(d2[rr, cc]))
+        first = int(np.argmin(d2[bounds[k] : bounds[k + 1]]))
         pix = np.column_stack((rr + r0, cc + c0)).astype(np.int64)
         metric = pixel_centres_to_metric(pix[:, 0], pix[:, 1], m, resolution)
         out.append(Branch(start=metric[first].copy(), centroid=metric.mean(axis=0), pixels=pix))
@@ -200,31 +211,55 @@ def find_branches(
     return tuple(out)
 
 
-def _cut_at_junctions(ann: np.ndarray, d2: np.ndarray, ri: float, ro: float, min_px: float) -> np.ndarray:
+def _components(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """8-connected components of an (H, W) uint8 0/1 image: (H, W) int32 labels (0: background)
+    and their number. Only the partition is used (OpenCV's numbering may differ from scipy's)."""
+    n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
+    return labels, n - 1
+
+
+def _cut_at_junctions(
+    ann: np.ndarray, rows: np.ndarray, cols: np.ndarray, d2: np.ndarray, ri: float, ro: float, min_px: float
+) -> np.ndarray:
     """``ann`` with every real junction of the annulus removed and the dead-end spurs of the
-    other junctions trimmed (module docstring, step 1). Pixel units throughout."""
-    u8 = ann.view(np.uint8)
-    neighbours = cv2.filter2D(u8, cv2.CV_16S, _EIGHT.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
-    junction = ann & (neighbours - u8 >= 3)
-    if not junction.any():
+    other junctions trimmed (module docstring, step 1). ``rows``, ``cols`` (n,) the pixels of
+    ``ann`` in raster order, ``d2`` (n,) their squared distances to rho_I. Pixel units
+    throughout. Depends on the components only through their partition, so OpenCV labels them."""
+    h, w = ann.shape
+    # Junction pixels: three or more 8-neighbours in the annulus.
+    count = np.zeros(len(rows), np.int64)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy or dx:
+                rr, cc = rows + dy, cols + dx
+                ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+                count += ok & ann[np.clip(rr, 0, h - 1), np.clip(cc, 0, w - 1)]
+    is_junction = count >= 3
+    if not is_junction.any():
         return ann
-    grown = ndimage.binary_dilation(junction, _EIGHT) & ann
-    seg_lab, n_seg = ndimage.label(ann & ~grown, _EIGHT)
-    rim = ann & ((d2 < (ri + _RIM_PX) ** 2) | (d2 > (ro - _RIM_PX) ** 2))
-    seg_size = np.bincount(seg_lab.ravel(), minlength=n_seg + 1)
+    u8 = ann.view(np.uint8)
+    junction = np.zeros((h, w), np.uint8)
+    junction[rows[is_junction], cols[is_junction]] = 1
+    grown = cv2.dilate(junction, _EIGHT_U8, borderType=cv2.BORDER_CONSTANT, borderValue=0) & u8
+    in_grown = grown[rows, cols].astype(bool)
+    seg_lab, n_seg = _components(u8 ^ grown)
+    seg = seg_lab[rows, cols]  # 0 on the grown pixels
+    rim = (d2 < (ri + _RIM_PX) ** 2) | (d2 > (ro - _RIM_PX) ** 2)
+    seg_size = np.bincount(seg, minlength=n_seg + 1)
     seg_rim = np.zeros(n_seg + 1, bool)
-    seg_rim[np.unique(seg_lab[rim])] = True
+    seg_rim[np.unique(seg[rim])] = True
     long_seg = (seg_size >= min_px) | seg_rim
     long_seg[0] = False
 
     # Junction clusters joined by short pieces make one junction.
-    cl_lab, _ = ndimage.label(grown, _EIGHT)
-    short = ~long_seg[seg_lab] & (seg_lab > 0)
-    jun_lab, n_jun = ndimage.label(grown | short, _EIGHT)
+    cl_lab, _ = _components(grown)
+    short = ~long_seg[seg] & (seg > 0)
+    joined = grown.copy()
+    joined[rows[short], cols[short]] = 1
+    jun_lab, n_jun = _components(joined)
     # Arms: long segments touching a junction; spurs: short segments touching one cluster only.
-    jr, jc = np.nonzero(grown)
+    jr, jc = rows[in_grown], cols[in_grown]
     pairs_j, pairs_s, pairs_c = [], [], []
-    h, w = ann.shape
     for dy in (-1, 0, 1):
         for dx in (-1, 0, 1):
             if dy == 0 and dx == 0:
@@ -245,7 +280,10 @@ def _cut_at_junctions(ann: np.ndarray, d2: np.ndarray, ri: float, ro: float, min
     touches = np.bincount(seg_clusters[:, 0], minlength=n_seg + 1)
     spur = ~long_seg & (touches <= 1)
     spur[0] = False
-    return ann & ~real[jun_lab] & ~spur[seg_lab]
+    drop = real[jun_lab[rows, cols]] | spur[seg]
+    out = ann.copy()
+    out[rows[drop], cols[drop]] = False
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from ..config import Config
-from ..geo import metric_to_pixel
+from ..geo import metric_to_pixel, pixels
 from .accumulate import Cloud
 
 # Neighbour offsets in cyclic order N, NE, E, SE, S, SW, W, NW (row, col).
@@ -114,17 +114,6 @@ def rasterize(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
     return img.reshape(m, m)
 
 
-def pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols), each (n,) int64 in raster order, of the set pixels of an (M, M) bool or
-    uint8 image. (``np.nonzero`` takes milliseconds on a sparse 750 x 750 image; OpenCV's
-    ``findNonZero`` a few microseconds.)"""
-    pts = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask)
-    if pts is None:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    pts = pts.reshape(-1, 2).astype(np.int64)
-    return pts[:, 1], pts[:, 0]
-
-
 def disk(radius_px: int) -> np.ndarray:
     """A (2r+1, 2r+1) uint8 disk structuring element."""
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
@@ -160,15 +149,39 @@ def road_surface(raw_road: np.ndarray, cfg: Config) -> np.ndarray:
     """The road surface from the raw road raster: closing, small-hole filling, opening (disk
     radii ``cfg.lidar.closing_radius_m`` / ``opening_radius_m`` in metres). (M, M) bool."""
     res = cfg.image.resolution
-    img = raw_road.astype(np.uint8)
     rc = metres_to_pixels(cfg.lidar.closing_radius_m, res)
+    ro = metres_to_pixels(cfg.lidar.opening_radius_m, res)
+    out = np.zeros(raw_road.shape, dtype=bool)
+    # Only the road's bounding box and a margin are processed: the closing can grow the road by
+    # rc, and where the box ends inside the image, the pixels within a disk of its edge are
+    # background in the whole image and in the box alike (OpenCV's morphology ignores the
+    # border, so the box's edge acts as no pixel at all). Every step is exact (binary), so the
+    # box gives the pixels of the whole image.
+    box = bounding_box(raw_road, 2 * max(rc, ro, 0) + 2)
+    if box is None:
+        return out
+    img = raw_road[box].astype(np.uint8)
     if rc > 0:
         img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, disk(rc))
     img = fill_small_holes(img, cfg.lidar.hole_area_m2 / res**2)
-    ro = metres_to_pixels(cfg.lidar.opening_radius_m, res)
     if ro > 0:
         img = cv2.morphologyEx(img, cv2.MORPH_OPEN, disk(ro))
-    return img.astype(bool)
+    out[box] = img.astype(bool)
+    return out
+
+
+def bounding_box(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    """(rows, cols) slices of the bounding box of the set pixels of an (H, W) image, grown by
+    ``margin`` pixels on every side and clipped to the image; ``None`` when no pixel is set."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return None
+    cols = np.flatnonzero(mask.any(axis=0))
+    h, w = mask.shape
+    return (
+        slice(max(int(rows[0]) - margin, 0), min(int(rows[-1]) + margin + 1, h)),
+        slice(max(int(cols[0]) - margin, 0), min(int(cols[-1]) + margin + 1, w)),
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -264,10 +277,18 @@ def _guo_hall(img: np.ndarray, table: np.ndarray) -> None:  # pragma: no cover -
 def thin(mask: np.ndarray) -> np.ndarray:
     """One-pixel-wide, 8-connected centreline of an (M, M) bool mask (Guo-Hall thinning).
     Connected components are preserved. Returns (M, M) bool."""
-    padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
-    padded[1:-1, 1:-1] = mask
+    out = np.zeros(mask.shape, dtype=bool)
+    # Thinning looks at 3 x 3 neighbourhoods only: the bounding box of the mask, padded with a
+    # ring of background, gives the whole image's centreline.
+    box = bounding_box(mask, 0)
+    if box is None:
+        return out
+    crop = mask[box]
+    padded = np.zeros((crop.shape[0] + 2, crop.shape[1] + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = crop
     _guo_hall(padded, _GUO_HALL)
-    return padded[1:-1, 1:-1].astype(bool)
+    out[box] = padded[1:-1, 1:-1].astype(bool)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

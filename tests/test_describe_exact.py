@@ -1,0 +1,151 @@
+"""Discrepancy mitigation's fast paths give, bit for bit, what their plain formulations give:
+the branches found on the few thousand pixels of a 1-px imprint, with OpenCV's component labels
+inside the junction cut, are those of the whole-crop computation with scipy's labels."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from interkey.config import Config
+from interkey.describe.mitigate import _EIGHT, _RIM_PX, Branch, find_branches
+from interkey.geo import metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
+from interkey.lidar.imprint import branch_points, centreline, road_surface
+
+
+def _plain_find_branches(
+    road: np.ndarray,
+    position: np.ndarray,
+    resolution: float,
+    *,
+    inner_radius_m: float,
+    outer_radius_m: float,
+    min_length_m: float,
+) -> tuple[Branch, ...]:
+    """find_branches over the whole crop, with scipy's labels throughout."""
+    m = road.shape[0]
+    centre = metric_to_pixel(position, m, resolution)[0]  # continuous (row, col)
+    half = math.ceil(outer_radius_m / resolution) + 2
+    r0, c0 = max(int(centre[0]) - half, 0), max(int(centre[1]) - half, 0)
+    r1, c1 = min(int(centre[0]) + half + 1, m), min(int(centre[1]) + half + 1, m)
+    if r0 >= r1 or c0 >= c1:
+        return ()
+    ri, ro = inner_radius_m / resolution, outer_radius_m / resolution
+    dr = np.arange(r0, r1) + 0.5 - centre[0]
+    dc = np.arange(c0, c1) + 0.5 - centre[1]
+    d2 = dr[:, None] ** 2 + dc[None, :] ** 2  # squared pixel distances to rho_I
+    ann = road[r0:r1, c0:c1] & (d2 >= ri * ri) & (d2 <= ro * ro)
+    if not ann.any():
+        return ()
+    min_px = max(min_length_m / resolution, 1.0)
+    ann = _plain_cut_at_junctions(ann, d2, ri, ro, min_px)
+
+    labels, n = ndimage.label(ann, _EIGHT)
+    if n == 0:
+        return ()
+    rows, cols = np.nonzero(labels)
+    lab = labels[rows, cols]
+    order = np.argsort(lab, kind="stable")
+    rows, cols, lab = rows[order], cols[order], lab[order]
+    bounds = np.searchsorted(lab, np.arange(1, n + 2))  # every label 1..n has a pixel
+    sizes = np.diff(bounds)
+    near = np.minimum.reduceat(d2[rows, cols], bounds[:-1])
+    keep = (sizes >= min_px) & (near < (ri + _RIM_PX) ** 2)
+    out = []
+    for k in np.flatnonzero(keep):
+        rr = rows[bounds[k] : bounds[k + 1]]
+        cc = cols[bounds[k] : bounds[k + 1]]
+        first = int(np.argmin(d2[rr, cc]))
+        pix = np.column_stack((rr + r0, cc + c0)).astype(np.int64)
+        metric = pixel_centres_to_metric(pix[:, 0], pix[:, 1], m, resolution)
+        out.append(Branch(start=metric[first].copy(), centroid=metric.mean(axis=0), pixels=pix))
+    out.sort(key=lambda b: math.atan2(b.start[1] - position[1], b.start[0] - position[0]))
+    return tuple(out)
+
+
+def _plain_cut_at_junctions(
+    ann: np.ndarray, d2: np.ndarray, ri: float, ro: float, min_px: float
+) -> np.ndarray:
+    u8 = ann.view(np.uint8)
+    neighbours = cv2.filter2D(u8, cv2.CV_16S, _EIGHT.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
+    junction = ann & (neighbours - u8 >= 3)
+    if not junction.any():
+        return ann
+    grown = ndimage.binary_dilation(junction, _EIGHT) & ann
+    seg_lab, n_seg = ndimage.label(ann & ~grown, _EIGHT)
+    rim = ann & ((d2 < (ri + _RIM_PX) ** 2) | (d2 > (ro - _RIM_PX) ** 2))
+    seg_size = np.bincount(seg_lab.ravel(), minlength=n_seg + 1)
+    seg_rim = np.zeros(n_seg + 1, bool)
+    seg_rim[np.unique(seg_lab[rim])] = True
+    long_seg = (seg_size >= min_px) | seg_rim
+    long_seg[0] = False
+
+    # Junction clusters joined by short pieces make one junction.
+    cl_lab, _ = ndimage.label(grown, _EIGHT)
+    short = ~long_seg[seg_lab] & (seg_lab > 0)
+    jun_lab, n_jun = ndimage.label(grown | short, _EIGHT)
+    # Arms: long segments touching a junction; spurs: short segments touching one cluster only.
+    jr, jc = np.nonzero(grown)
+    pairs_j, pairs_s, pairs_c = [], [], []
+    h, w = ann.shape
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy == 0 and dx == 0:
+                continue
+            rr, cc = jr + dy, jc + dx
+            ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+            s = seg_lab[rr[ok], cc[ok]]
+            hit = s > 0
+            pairs_s.append(s[hit])
+            pairs_j.append(jun_lab[jr[ok][hit], jc[ok][hit]])
+            pairs_c.append(cl_lab[jr[ok][hit], jc[ok][hit]])
+    ps, pj, pc = np.concatenate(pairs_s), np.concatenate(pairs_j), np.concatenate(pairs_c)
+    arms = np.unique(np.column_stack((pj, ps))[long_seg[ps]], axis=0)
+    n_arms = np.bincount(arms[:, 0], minlength=n_jun + 1) if len(arms) else np.zeros(n_jun + 1, int)
+    real = n_arms >= 3
+    real[0] = False
+    seg_clusters = np.unique(np.column_stack((ps, pc)), axis=0)
+    touches = np.bincount(seg_clusters[:, 0], minlength=n_seg + 1)
+    spur = ~long_seg & (touches <= 1)
+    spur[0] = False
+    return ann & ~real[jun_lab] & ~spur[seg_lab]
+
+
+def _roads(rng: np.random.Generator, m: int) -> np.ndarray:
+    img = np.zeros((m, m), np.uint8)
+    for _ in range(int(rng.integers(2, 6))):
+        p = rng.integers(0, m, 4)
+        cv2.line(img, (int(p[0]), int(p[1])), (int(p[2]), int(p[3])), 1, int(rng.integers(20, 60)))
+    return img.astype(bool)
+
+
+def test_find_branches_on_the_imprint_pixels_is_the_whole_crop_computation() -> None:
+    cfg = Config()
+    dc, m, res = cfg.describe, cfg.image.pixels, cfg.image.resolution
+    rng = np.random.default_rng(7)
+    cases = 0
+    for _ in range(12):
+        road = centreline(road_surface(_roads(rng, m), cfg), cfg)
+        junctions = branch_points(road)
+        # Around the centreline's branch points (where the junction cut works) and anywhere.
+        picks = junctions[rng.permutation(len(junctions))[:4]] + rng.uniform(
+            -20, 20, (min(4, len(junctions)), 2)
+        )
+        for rc in (*picks, *rng.uniform(0, m, (2, 2))):
+            position = pixel_to_metric(np.asarray(rc, float).reshape(1, 2), m, res)[0]
+            args = (road, position, res)
+            kw = dict(
+                inner_radius_m=dc.inner_radius_m,
+                outer_radius_m=dc.outer_radius_m,
+                min_length_m=dc.min_branch_length_m,
+            )
+            got, want = find_branches(*args, **kw), _plain_find_branches(*args, **kw)
+            assert len(got) == len(want)
+            for a, b in zip(got, want, strict=True):
+                assert np.array_equal(a.start, b.start) and np.array_equal(a.centroid, b.centroid)
+                assert np.array_equal(a.pixels, b.pixels)
+            cases += len(want) > 0
+    assert cases > 20
