@@ -216,3 +216,33 @@ def test_map_positions_take_the_world_offset_back_off():
     # Within one frame of the true shift's share (a shift within 0.1 m of 2 m may fall either way).
     assert abs(floor["map_floor_2m"] - float(np.mean(shift < 2.0))) <= 1.5 / len(x)
     assert floor["map_floor_5m"] == float(np.mean(shift < 5.0))
+
+
+def divided_road(*, median_grass: bool) -> MapData:
+    """Two one-way tertiary carriageways along y = +8 and y = -8 (x -150..150; the form OSM draws
+    a divided road in), optionally with the grass median between them that OSM maps there."""
+    line = np.linspace(-150, 150, 7)
+    rg = graph(
+        [
+            (Way(1, "tertiary", "Allee", {"oneway": "yes"}), [(x, 8.0) for x in line]),
+            (Way(2, "tertiary", "Allee", {"oneway": "yes"}), [(x, -8.0) for x in line[::-1]]),
+        ]
+    )
+    areas = (Area(31, "grass", shapely.box(-150, -4, 150, 4)),) if median_grass else ()
+    return MapData(PROJECTION, rg, (), areas, "divided-road")
+
+
+def test_a_mapped_grass_median_is_not_paved_over_by_sidewalks():
+    # Half width 4 m + sidewalk 3 m +- 30 %: each band reaches 6.1-7.9 m, so the two bands leave
+    # a gap of at most 3.8 m, which the sidewalk fillet (2 m) closes: without the grass area the
+    # middle of the median is sidewalk. OSM's grass there wins over the guessed sidewalk.
+    cfg = bare_config(parking_strip_share=0.0, sidewalk_width_m=3.0)
+    middle = [(-100.0, 0.0), (0.0, 0.0), (100.0, 0.0)]
+    paved = W.World.build(divided_road(median_grass=False), cfg)
+    assert list(paved.ground_code(middle)) == [W.G_SIDEWALK] * 3
+    green = W.World.build(divided_road(median_grass=True), cfg)
+    assert list(green.ground_code(middle)) == [W.G_TERRAIN] * 3
+    # The carriageways and the outer sidewalks are unchanged.
+    outer = [(0.0, 8.0), (0.0, -8.0), (0.0, 13.8), (0.0, -13.8)]  # 5.8 m out: sidewalk, verge or not
+    assert list(green.ground_code(outer)) == [W.G_ROAD, W.G_ROAD, W.G_SIDEWALK, W.G_SIDEWALK]
+    assert list(paved.ground_code(outer)) == list(green.ground_code(outer))

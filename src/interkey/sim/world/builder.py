@@ -151,6 +151,27 @@ def _closing(geom: shapely.Geometry, r: float) -> shapely.Geometry:
     return shapely.buffer(shapely.buffer(geom, r, quad_segs=4), -r, quad_segs=4)
 
 
+GREEN_AREAS = ("grass", "park", "forest")
+"""Area kinds that OSM maps as unpaved ground: they win over a street's guessed sidewalk band."""
+
+
+def unpaved_where_mapped_green(
+    sidewalks: shapely.Geometry, areas: dict[str, shapely.Geometry]
+) -> shapely.Geometry:
+    """The sidewalk band (world frame G, metres) less the map's green areas (:data:`GREEN_AREAS`,
+    already moved into the world).
+
+    Why: the sidewalk band is a guess from the highway class (both sides of every street), while a
+    grass polygon is what OSM actually maps there. Without this, the two one-way carriageways of
+    a divided road each get a sidewalk on the median side, their bands close across a median
+    narrower than the fillet allows, and a grass median that OSM maps becomes one paved strip,
+    which the segmentation errors then turn partly into road (issue 12: KITTI 06)."""
+    green = _union([areas[k] for k in GREEN_AREAS if k in areas])
+    if sidewalks.is_empty or green.is_empty:
+        return sidewalks
+    return shapely.difference(sidewalks, green)
+
+
 def _polygons(geom: shapely.Geometry) -> list[shapely.Polygon]:
     parts = shapely.get_parts(geom)
     return [p for p in parts if isinstance(p, shapely.Polygon) and not p.is_empty]
@@ -204,6 +225,7 @@ class _Builder:
         buildings = self._buildings()
         self.building_union = _union(buildings.geoms)
         areas = self._areas()
+        self.sidewalks = unpaved_where_mapped_green(self.sidewalks, areas)
         extra = self._extra_buildings(buildings)
         self.building_union = _union([self.building_union, *extra.geoms])
         self.paved = self._paved(buildings)
