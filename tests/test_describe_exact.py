@@ -12,6 +12,7 @@ from scipy import ndimage
 
 from interkey.config import Config
 from interkey.describe.mitigate import _EIGHT, _RIM_PX, Branch, find_branches
+from interkey.describe.pattern import interkey_cells_per_ring, polar_cells_turned
 from interkey.geo import metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
 from interkey.lidar.imprint import branch_points, centreline, road_surface
 
@@ -149,3 +150,40 @@ def test_find_branches_on_the_imprint_pixels_is_the_whole_crop_computation() -> 
                 assert np.array_equal(a.pixels, b.pixels)
             cases += len(want) > 0
     assert cases > 20
+
+
+def _plain_polar_cells_turned(
+    offsets: np.ndarray, radius_m: float, cells: np.ndarray, orient: np.ndarray, centred: bool
+) -> np.ndarray:
+    rings = len(cells)
+    first = np.concatenate(([0], np.cumsum(cells)[:-1]))
+    rho = np.hypot(offsets[:, 0], offsets[:, 1])
+    ring = np.floor(rho * (rings / radius_m)).astype(np.int64)
+    inside = ring < rings
+    angle = np.arctan2(offsets[inside, 1], offsets[inside, 0])
+    n = cells[ring[inside]]
+    phi = np.mod(angle[None, :] - orient[:, None], 2.0 * math.pi)
+    cell = np.mod(np.floor(phi * (n / (2.0 * math.pi)) + (0.5 if centred else 0.0)).astype(np.int64), n)
+    out = np.full((len(orient), len(offsets)), -1, dtype=np.int64)
+    out[:, inside] = first[ring[inside]] + cell
+    return out
+
+
+def test_compiled_polar_cells_are_numpys() -> None:
+    """The compiled cell loop (fmod only where it is not plain arithmetic) against the array code."""
+    rng = np.random.default_rng(8)
+    cells = interkey_cells_per_ring(8, 8)
+    for _ in range(20):
+        off = rng.uniform(-45.0, 45.0, (3000, 2))
+        off[:100] = np.round(off[:100] / 0.16) * 0.16  # pixel centres: exact angles of the grid
+        off[100:110] = 0.0
+        orient = np.concatenate(
+            (
+                rng.uniform(-4.0, 4.0, 20),
+                rng.uniform(-40.0, 40.0, 5),
+                [0.0, math.pi, -math.pi, 2 * math.pi, 4 * math.pi],
+            )
+        )
+        for centred in (True, False):
+            got = polar_cells_turned(off, 40.0, cells, orient, centred=centred)
+            assert np.array_equal(got, _plain_polar_cells_turned(off, 40.0, cells, orient, centred))

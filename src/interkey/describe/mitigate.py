@@ -383,7 +383,7 @@ def cast_rays(building: np.ndarray, origin: np.ndarray, resolution: float, reach
     c0, c1 = max(int(o[1] - reach) - 1, 0), min(int(o[1] + reach) + 2, m)
     if r0 >= r1 or c0 >= c1:
         return out
-    rows, cols = np.nonzero(building[r0:r1, c0:c1])
+    rows, cols = pixels(np.asarray(building, dtype=bool)[r0:r1, c0:c1])
     rows, cols = rows + r0, cols + c0
     # Pixel-unit offsets of the pixel centres, y up (counter-clockwise angles as in frame S).
     x = cols + 0.5 - o[1]

@@ -28,10 +28,11 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ..config import DescribeConfig
-from ..geo import metric_to_pixel, pixel_centres_to_metric
+from ..geo import metric_to_pixel, pixel_centres_to_metric, pixels
 
 
 def interkey_cells_per_ring(rings: int, base_cells: int) -> np.ndarray:
@@ -107,13 +108,45 @@ def polar_cells_turned(
     inside = ring < rings
     ring_in = ring[inside]
     angle = np.arctan2(offsets[inside, 1], offsets[inside, 0])
-    n = cells[ring_in]
-    phi = np.mod(angle[None, :] - orient[:, None], 2.0 * math.pi)
-    turns = phi * (n / (2.0 * math.pi)) + (0.5 if centred else 0.0)
-    cell = np.mod(np.floor(turns).astype(np.int64), n)
     out = np.full((len(orient), len(offsets)), -1, dtype=np.int64)
-    out[:, inside] = first[ring_in] + cell
+    cell = np.empty((len(orient), len(angle)), dtype=np.int64)
+    _turned_cells(angle, cells[ring_in], first[ring_in], orient, 0.5 if centred else 0.0, cell)
+    out[:, inside] = cell
     return out
+
+
+@numba.njit(cache=True)
+def _turned_cells(
+    angle: np.ndarray, n: np.ndarray, first: np.ndarray, orient: np.ndarray, half: float, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """``out[k, j]``: the cell of point j (``angle`` radians, in a ring of ``n[j]`` cells that
+    starts at index ``first[j]``) at orientation ``orient[k]``. Each step is the one numpy does
+    on whole arrays, in the same order: ``np.mod`` of a float (fmod, then + 2 pi where the sign
+    differs, +0 for 0), the turn count ``phi * (n / (2 pi)) + half``, its floor modulo ``n``;
+    one compiled pass instead of five (K, N) temporaries."""
+    two_pi = 2.0 * math.pi
+    scale = np.empty(angle.shape[0])
+    for j in range(angle.shape[0]):
+        scale[j] = n[j] / two_pi
+    for k in range(orient.shape[0]):
+        for j in range(angle.shape[0]):
+            d = angle[j] - orient[k]
+            # fmod(d, 2 pi) without the library call where it is exact arithmetic: d itself
+            # below one period, d -+ 2 pi below two (exact by Sterbenz's lemma).
+            if -two_pi < d < two_pi:
+                phi = d
+            elif two_pi <= d < 2.0 * two_pi:
+                phi = d - two_pi
+            elif -2.0 * two_pi < d <= -two_pi:
+                phi = d + two_pi
+            else:
+                phi = np.fmod(d, two_pi)
+            if phi < 0.0:
+                phi += two_pi
+            elif phi == 0.0:
+                phi = 0.0  # +0 (numpy's copysign(0, 2 pi))
+            turns = phi * scale[j] + half
+            out[k, j] = first[j] + int(np.floor(turns)) % n[j]
 
 
 def pack_cells(cells: np.ndarray, q: int) -> np.ndarray:
@@ -122,6 +155,15 @@ def pack_cells(cells: np.ndarray, q: int) -> np.ndarray:
     cells = np.asarray(cells)
     bits[cells[cells >= 0]] = True
     return np.packbits(bits, bitorder="big")
+
+
+def _set_pixels(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero`` of a 2-D image: (rows, cols) int64 in raster order (OpenCV's, much faster,
+    for the bool and uint8 imprints)."""
+    if image.dtype in (np.bool_, np.uint8):
+        return pixels(image)
+    rows, cols = np.nonzero(image)
+    return rows.astype(np.int64), cols.astype(np.int64)
 
 
 def set_pixel_offsets(
@@ -142,7 +184,7 @@ def set_pixel_offsets(
     r1 = min(math.ceil(bottom) + 1, m)
     if r0 >= r1 or c0 >= c1:
         return np.zeros((0, 2))
-    rows, cols = np.nonzero(image[r0:r1, c0:c1])
+    rows, cols = _set_pixels(image[r0:r1, c0:c1])
     xy = pixel_centres_to_metric(rows + r0, cols + c0, m, resolution) - np.array([cx, cy])
     return xy[np.einsum("ij,ij->i", xy, xy) < radius_m * radius_m]
 
