@@ -16,7 +16,16 @@ import pytest
 
 from interkey.config import Config
 from interkey.geo import metric_to_pixel
-from interkey.lidar.accumulate import FREE_SPACE_BINS, KeyframeCache, accumulate, free_space
+from interkey.lidar.accumulate import (
+    CACHE_CELL_FRACTION,
+    FREE_SPACE_BINS,
+    KeyframeCache,
+    accumulate,
+    free_space,
+    ground_plane,
+    keyframe_points,
+    thin_to_cells,
+)
 from interkey.lidar.detect import harris_corners
 from interkey.lidar.imprint import (
     _GUO_HALL,
@@ -334,3 +343,36 @@ def test_road_surface_and_thinning_of_the_bounding_box_are_those_of_the_whole_im
         assert np.array_equal(thin(surface), _plain_thin(surface))
     empty = np.zeros((50, 50), bool)
     assert not road_surface(empty, cfg).any() and not thin(empty).any()
+
+
+def test_keyframe_points_gathered_by_rows_are_the_masked_points() -> None:
+    """keyframe_points against its plain formulation (boolean row masks of the (N, 3) view, the
+    range computed twice), on a scan with non-finite and far points."""
+    rng = np.random.default_rng(9)
+    cfg = Config()
+    lc = cfg.lidar
+    n = 20000
+    pts = np.c_[rng.normal(0, 30, (n, 2)), rng.uniform(-2.5, 8.0, n), rng.random(n)].astype(np.float32)
+    pts[:5, 0] = [np.nan, np.inf, -np.inf, 1e30, -1e30]
+    labels = rng.choice(np.array([40, 44, 48, 50, 0, 1, 70], np.uint32), n) | np.uint32(3 << 16)
+    got = keyframe_points(Scan(points=pts, labels=labels), cfg)
+    xyz = pts[:, :3]
+    semantic = (labels & 0xFFFF).astype(np.int64)
+    finite = np.isfinite(xyz).all(axis=1)
+    xyz, semantic = xyz[finite], semantic[finite]
+    road_mask = np.isin(semantic, lc.road_labels)
+    with np.errstate(over="ignore", invalid="ignore"):
+        free = free_space(xyz, semantic, road_mask, lc.free_space_max_m)
+        near = (xyz[:, 0] ** 2 + xyz[:, 1] ** 2) <= lc.max_range_m**2
+    road = xyz[near & road_mask]
+    building = xyz[near & np.isin(semantic, lc.building_labels)]
+    plane = ground_plane(road)
+    building = building[
+        building[:, 2]
+        > plane[0] * building[:, 0] + plane[1] * building[:, 1] + plane[2] + lc.building_min_height_m
+    ]
+    cell = cfg.image.resolution * CACHE_CELL_FRACTION
+    assert np.array_equal(got.road, thin_to_cells(road, cell))
+    assert np.array_equal(got.building, thin_to_cells(building, cell))
+    assert np.array_equal(got.free_range, free)
+    assert (got.finite, got.non_finite) == (n - 3, 3)

@@ -174,9 +174,15 @@ def free_space(xyz: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_r
     d = 2 pi / :data:`FREE_SPACE_BINS`; its value is the horizontal range of the bin's nearest
     such return when that return is road and lies within ``max_range_m``, else 0 (the vehicle
     knows nothing beyond its own footprint in that direction). Returns (B,) float32 metres."""
+    return _free_space(xyz, xyz[:, 0] ** 2 + xyz[:, 1] ** 2, semantic, is_road, max_range_m)
+
+
+def _free_space(
+    xyz: np.ndarray, r2: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_range_m: float
+) -> np.ndarray:
+    """:func:`free_space` given ``r2`` (N,), the squared horizontal ranges ``x**2 + y**2``."""
     out = np.zeros(FREE_SPACE_BINS, np.float32)
     x, y = xyz[:, 0], xyz[:, 1]
-    r2 = x**2 + y**2
     keep = (r2 <= max_range_m**2) & (xyz[:, 2] < 0.0) & ~_label_mask(semantic, _NO_RETURN_LABELS)
     if not keep.any():
         return out
@@ -215,25 +221,32 @@ def keyframe_points(scan: Scan, cfg: Config) -> KeyframePoints:
     """Road and building points of one scan, in its own frame L_k (see the module docstring for
     the masking, range limit, building height filter, thinning and free space). Points with a
     non-finite coordinate are dropped and counted (``non_finite``; ``finite`` counts the others)."""
-    xyz = scan.points[:, :3]
+    points = scan.points
+    xyz = points[:, :3]
     semantic = (scan.labels & 0xFFFF).astype(np.int64)
     lc = cfg.lidar
     # Per column: a reduction over the strided (N, 3) view's rows is ten times slower.
     finite = np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
     n_finite = int(np.count_nonzero(finite))
     if n_finite < len(xyz):
-        xyz, semantic = xyz[finite], semantic[finite]
+        points, semantic = points[finite], semantic[finite]
+        xyz = points[:, :3]
     is_road = _label_mask(semantic, lc.road_labels)
     # A finite but absurd coordinate (1e30) overflows float32 when squared: it is far, not an error.
     with np.errstate(over="ignore", invalid="ignore"):
+        r2 = xyz[:, 0] ** 2 + xyz[:, 1] ** 2
         free = (
-            free_space(xyz, semantic, is_road, lc.free_space_max_m)
+            _free_space(xyz, r2, semantic, is_road, lc.free_space_max_m)
             if lc.fill_footprint
             else np.zeros(0, np.float32)
         )
-        near = (xyz[:, 0] ** 2 + xyz[:, 1] ** 2) <= lc.max_range_m**2
-    road = xyz[near & is_road]
-    building = xyz[near & _label_mask(semantic, lc.building_labels)]
+        near = r2 <= lc.max_range_m**2
+    # Whole rows of the contiguous point array, then the x, y, z columns: gathering rows of the
+    # strided (N, 3) view directly is six times slower.
+    road = np.take(points, np.flatnonzero(near & is_road), axis=0)[:, :3]
+    building = np.take(points, np.flatnonzero(near & _label_mask(semantic, lc.building_labels)), axis=0)[
+        :, :3
+    ]
     if lc.building_min_height_m is not None and len(building):
         plane = ground_plane(road)
         if plane is not None:
