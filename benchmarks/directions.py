@@ -1,0 +1,154 @@
+"""Issue 12's directions on / off on the KITTI-on-OSM benchmark (accuracy, not speed): InterKey's
+sites of each (sequence, seed) detected ONCE and then matched and localized under every variant
+of :data:`VARIANTS` (each one direction set back to the paper's behaviour, or an optional one
+switched on), so that the rows differ only by the setting they name.
+
+    python -m benchmarks.directions [--sequences 00,02,...] [--seeds 0,1,2] [--workers 1]
+        [--out DIR]
+
+Protocol (say it next to the numbers): simulated LiDAR along the real KITTI poses over the real
+OSM maps, the default (calibrated) world seeded by each ``--seeds`` value, InterKey only. Per
+variant and seed: Recall@Top1 / Top10 (plain mean over sequences, as Table III), Recall@2 / 5 m
+(frame-weighted, as Table IV) and the fix precision (frames with an estimate within 10 m of the
+truth over all frames with an estimate, pooled over the sequences); then mean ± std (ddof 1) over
+the seeds. Writes ``DIR/directions.json`` and ``DIR/directions.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from interkey.config import Config
+from interkey.datasets.sim import SimulatedSequence
+from interkey.evaluation import accuracy as bm
+from interkey.evaluation import metrics, report
+from interkey.evaluation.parallel import map_jobs
+from interkey.evaluation.spread import mean_std
+from interkey.fileio import atomic_write_text
+from interkey.pipeline import detect_queries
+
+from .bench_sim import machine
+from .sensitivity import DB_SECTIONS, REPO
+from .town_variants import Variant, with_variant
+
+METHOD = "interkey"
+
+VARIANTS: dict[str, Variant] = {
+    "defaults (every direction kept)": {},
+    "orientation refinement off (dir. 3)": {"match": {"yaw_search_deg": 0.0}},
+    "registration off (dir. 5)": {"register": {"enabled": False}},
+    "lost-track rule off": {"register": {"lost_after": 0}},
+    "hold rule off (restart at once)": {"register": {"restart_after_m": 0.0}},
+    "sequential verification on (dir. 4)": {"localize": {"verification": "sequence"}},
+    "drive-preset database (dir. 2)": {"roads": {"preset": "drive"}},
+    "paper (refinement, registration, agreeing fixes off)": {
+        "match": {"yaw_search_deg": 0.0},
+        "register": {"enabled": False},
+        "localize": {"min_agreeing": 1},
+    },
+}
+"""Each variant's changes to the defaults (section -> key -> value); none may change the detections."""
+
+KEYS = ("recall_top1", "recall_top10", "recall_2m", "recall_5m", "fix_precision_10m", "estimated")
+
+
+def _job(job: tuple[str, int], *, maps: dict, data_dir: Path) -> dict[str, dict[str, Any]]:
+    """One (sequence, seed): variant -> InterKey's per-sequence figures, plus the pooled counts
+    ``frames_estimated`` and ``frames_within_10m``."""
+    sequence, seed = job
+    base = bm.with_seed(Config(), seed)
+    data = maps[sequence]
+    seq = SimulatedSequence.kitti(data, data_dir, sequence, base.sim, name=sequence)
+    sites = detect_queries(seq, base)
+    floor = bm.map_floor(seq, data.projection, base.evaluation.recall_radii_m)
+    bundles: dict[str, bm.MapBundle] = {}
+    out: dict[str, dict[str, Any]] = {}
+    for name, variant in VARIANTS.items():
+        cfg = with_variant(base, variant)
+        key = repr([getattr(cfg, s, None) for s in DB_SECTIONS])
+        if key not in bundles:
+            bundles[key] = bm.prepare_map(data, cfg, (METHOD,))
+        run = bm.evaluate_sites(seq, sites, bundles[key], cfg, extra=floor)[METHOD]
+        figures = run.evaluation.to_dict()
+        err = np.asarray(run.evaluation.errors, dtype=float)
+        figures["frames_estimated"] = int(np.isfinite(err).sum())
+        figures["frames_within_10m"] = int((err[np.isfinite(err)] <= 10.0).sum())
+        out[name] = figures
+    return out
+
+
+def seed_figures(by_seq: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """One variant's figures of one seed over its sequences (percent): Table III's plain mean of
+    Recall@TopN, Table IV's frame-weighted Recall@K m, the pooled fix precision and the share of
+    frames with an estimate."""
+    match = metrics.average_matching(by_seq)
+    loc = metrics.average_localization(by_seq)
+    estimated = sum(r["frames_estimated"] for r in by_seq.values())
+    within = sum(r["frames_within_10m"] for r in by_seq.values())
+    frames = sum(int(r["frames"]) for r in by_seq.values())
+    return {
+        "recall_top1": 100.0 * match["recall_top1"],
+        "recall_top10": 100.0 * match["recall_top10"],
+        "recall_2m": 100.0 * loc["recall_2m"],
+        "recall_5m": 100.0 * loc["recall_5m"],
+        "fix_precision_10m": 100.0 * within / estimated if estimated else float("nan"),
+        "estimated": 100.0 * estimated / frames if frames else float("nan"),
+    }
+
+
+def render(per_seed: dict[int, dict[str, dict[str, float]]]) -> str:
+    """Markdown table: variant | mean ± std over the seeds of :data:`KEYS`."""
+    lines = ["| variant | " + " | ".join(KEYS) + " |", "|---" + "|---:" * len(KEYS) + "|"]
+    for name in VARIANTS:
+        cells = []
+        for k in KEYS:
+            m, s = mean_std([per_seed[seed][name][k] for seed in per_seed])
+            cells.append(f"{m:.1f}" + ("" if s is None else f" ± {s:.1f}"))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--sequences", default=",".join(bm.PAPER_SEQUENCES))
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    p.add_argument("--out", type=Path, default=Path("out/directions"))
+    args = p.parse_args()
+    sequences = [s for s in args.sequences.split(",") if s]
+    seeds = [int(s) for s in args.seeds.split(",") if s]
+    root = bm.check_data_dir(args.data, sequences)
+    print(machine(), flush=True)
+    start = time.perf_counter()
+    maps = {s: bm.load_benchmark_map(root, s) for s in sequences}
+    jobs = [(s, seed) for seed in seeds for s in sequences]
+    done = map_jobs(
+        _job, jobs, workers=args.workers, shared={"maps": maps, "data_dir": root},
+        progress=lambda d, t: print(f"  {d}/{t} jobs, {time.perf_counter() - start:.0f} s", flush=True),
+    )  # fmt: skip
+    raw: dict[int, dict[str, dict[str, dict[str, Any]]]] = {}
+    for (s, seed), figures in zip(jobs, done, strict=True):
+        for name, f in figures.items():
+            raw.setdefault(seed, {}).setdefault(name, {})[s] = f
+    per_seed = {seed: {name: seed_figures(by_seq) for name, by_seq in v.items()} for seed, v in raw.items()}
+    wall = time.perf_counter() - start
+    head = (
+        f"directions on / off: InterKey, simulated LiDAR on the real OSM maps and KITTI poses, "
+        f"calibrated world, seeds {args.seeds}, sequences {', '.join(sequences)}; mean ± std over "
+        f"the seeds; {bm.format_seconds(wall)} on {args.workers} worker(s)\n\n"
+    )
+    table = render(per_seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    report.write_results_json(args.out / "directions.json", {"per_seed": per_seed, "raw": raw})
+    atomic_write_text(args.out / "directions.md", head + table + "\n")
+    print(head + table)
+
+
+if __name__ == "__main__":
+    main()
