@@ -1,0 +1,49 @@
+"""benchmarks/directions.py: how one seed's figures pool over the sequences, and that no variant
+changes the shared detections."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from benchmarks.directions import VARIANTS, seed_figures
+from benchmarks.town_variants import DETECTION_SECTIONS, with_variant
+
+from interkey.config import Config
+
+
+def _seq(top1: float, top10: float, r2: float, r5: float, frames: int, estimated: int, within: int) -> dict:
+    return {
+        "recall_top1": top1, "recall_top5": top1, "recall_top10": top10,
+        "recall_near_top1": top1, "recall_near_top5": top1, "recall_near_top10": top10,
+        "average_precision": None, "queries": 10, "queries_near": 5,
+        "recall_2m": r2, "recall_5m": r5, "recall_10m": r5, "frames": frames,
+        "frames_estimated": estimated, "frames_within_10m": within,
+    }  # fmt: skip
+
+
+def test_seed_figures_mean_recall_at_topn_weight_recall_at_k_m_by_frames_and_pool_fixes() -> None:
+    got = seed_figures(
+        {"a": _seq(0.2, 0.4, 0.5, 0.6, 100, 80, 60), "b": _seq(0.6, 0.8, 0.1, 0.2, 300, 200, 200)}
+    )
+    assert got["recall_top1"] == pytest.approx(40.0)  # plain mean over sequences, as Table III
+    assert got["recall_top10"] == pytest.approx(60.0)
+    assert got["recall_2m"] == pytest.approx(100.0 * (0.5 * 100 + 0.1 * 300) / 400)  # frame-weighted
+    assert got["recall_5m"] == pytest.approx(100.0 * (0.6 * 100 + 0.2 * 300) / 400)
+    assert got["fix_precision_10m"] == pytest.approx(100.0 * 260 / 280)  # pooled over the frames
+    assert got["estimated"] == pytest.approx(70.0)
+    none = seed_figures({"a": _seq(0.2, 0.4, 0.0, 0.0, 100, 0, 0)})
+    assert math.isnan(none["fix_precision_10m"]) and none["estimated"] == 0.0
+
+
+def test_no_variant_changes_the_detections_and_each_changes_what_it_names() -> None:
+    base = Config()
+    for name, variant in VARIANTS.items():
+        assert not set(variant) & set(DETECTION_SECTIONS), name
+        cfg = with_variant(base, variant)  # raises on a detection section
+        for section, keys in variant.items():
+            for key, value in keys.items():
+                assert getattr(getattr(cfg, section), key) == value
+                assert getattr(getattr(base, section), key) != value, (
+                    f"{name}: {section}.{key} is the default"
+                )
