@@ -10,6 +10,10 @@ the registration between intersections (``register.enabled``). Prints per seed a
 estimate, and fix precision (the share of frames with an estimate within 10 m of the truth).
 
     python -m benchmarks.tracking_onoff [--seeds 100,101,102] [--length 2000] [--cache DIR]
+                                        [--preset paper|drive]
+
+``--preset`` is the road preset of the database (``roads.preset``, issue 12's direction 2): the
+towns' unnamed ``service`` roads make junctions that only ``drive`` holds.
 
 Use seeds >= 100 (the tuning towns); the benchmark's KITTI sequences are never used here.
 """
@@ -55,7 +59,8 @@ def _variant(cfg: Config, changes: dict[str, dict[str, object]]) -> Config:
 
 def prepare(seed: int, length: float, cfg: Config, cache: Path | None) -> dict:
     """The drive of ``seed``, detected and matched once (kept in ``cache`` when given)."""
-    path = cache / f"seed{seed}_{length:.0f}.pkl" if cache else None
+    tag = "" if cfg.roads.preset == "paper" else f"_{cfg.roads.preset}"
+    path = cache / f"seed{seed}_{length:.0f}{tag}.pkl" if cache else None
     if path is not None and path.is_file():
         return pickle.loads(path.read_bytes())
     cfg = with_seed(cfg, seed)
@@ -113,15 +118,20 @@ def main() -> None:
     ap.add_argument("--seeds", default="100,101,102")
     ap.add_argument("--length", type=float, default=2000.0, help="drive length, metres")
     ap.add_argument("--cache", type=Path, default=None, help="keep each drive's matched sites here")
+    ap.add_argument("--preset", choices=("paper", "drive"), default=None, help="the database's road preset")
     args = ap.parse_args()
+    cfg = Config()
+    if args.preset is not None:
+        cfg = cfg.replace(roads=dataclasses.replace(cfg.roads, preset=args.preset))
     seeds = [int(s) for s in args.seeds.split(",")]
     rows: dict[str, list[dict[str, float]]] = {name: [] for name in VARIANTS}
+    print(f"database road preset: {cfg.roads.preset}")
     print(f"{'variant':<28} changes to the defaults")
     for name, changes in VARIANTS.items():
         print(f"{name:<28} {changes}")
     print(f"{'seed':<6}{'variant':<28}" + "".join(f"{k:>15}" for k in KEYS), flush=True)
     for seed in seeds:
-        res = one_seed(seed, args.length, Config(), args.cache)
+        res = one_seed(seed, args.length, cfg, args.cache)
         for name, r in res.items():
             rows[name].append(r)
             print(f"{seed:<6}{name:<28}" + "".join(f"{r[k]:>15.2f}" for k in KEYS), flush=True)
