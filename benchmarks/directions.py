@@ -45,8 +45,9 @@ VARIANTS: dict[str, Variant] = {
     "lost-track rule off": {"register": {"lost_after": 0}},
     "hold rule off (restart at once)": {"register": {"restart_after_m": 0.0}},
     "sequential verification on (dir. 4)": {"localize": {"verification": "sequence"}},
-    "drive-preset database (dir. 2)": {"roads": {"preset": "drive"}},
-    "paper (refinement, registration, agreeing fixes off)": {
+    "paper-preset database (dir. 2 off)": {"roads": {"preset": "paper"}},
+    "paper (preset, refinement, registration, agreeing fixes off)": {
+        "roads": {"preset": "paper"},
         "match": {"yaw_search_deg": 0.0},
         "register": {"enabled": False},
         "localize": {"min_agreeing": 1},

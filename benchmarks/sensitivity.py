@@ -63,6 +63,7 @@ ADDITIONS = (
     ("ratio test", {"match": {"ratio": None}}),
     ("agreeing fixes", {"localize": {"min_agreeing": 1}}),
     ("registration between intersections", {"register": {"enabled": False}}),
+    ("drive-preset database", {"roads": {"preset": "paper"}}),
 )
 """Each addition to the paper and the setting that restores the paper's behaviour."""
 

@@ -12,8 +12,8 @@ estimate, and fix precision (the share of frames with an estimate within 10 m of
     python -m benchmarks.tracking_onoff [--seeds 100,101,102] [--length 2000] [--cache DIR]
                                         [--preset paper|drive]
 
-``--preset`` is the road preset of the database (``roads.preset``, issue 12's direction 2): the
-towns' unnamed ``service`` roads make junctions that only ``drive`` holds.
+``--preset`` is the road preset of the database (``roads.preset``, default ``drive``; issue 12's
+direction 2): the towns' unnamed ``service`` roads make junctions that only ``drive`` holds.
 
 Use seeds >= 100 (the tuning towns); the benchmark's KITTI sequences are never used here.
 """
@@ -59,7 +59,7 @@ def _variant(cfg: Config, changes: dict[str, dict[str, object]]) -> Config:
 
 def prepare(seed: int, length: float, cfg: Config, cache: Path | None) -> dict:
     """The drive of ``seed``, detected and matched once (kept in ``cache`` when given)."""
-    tag = "" if cfg.roads.preset == "paper" else f"_{cfg.roads.preset}"
+    tag = f"_{cfg.roads.preset}"
     path = cache / f"seed{seed}_{length:.0f}{tag}.pkl" if cache else None
     if path is not None and path.is_file():
         return pickle.loads(path.read_bytes())

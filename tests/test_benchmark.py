@@ -50,7 +50,7 @@ def test_benchmark_one_sequence(shared_data: Path, tmp_path: Path) -> None:
     assert results["methods"]["scan-context"]["descriptor_bits"] == 480
     assert results["methods"]["brisk"]["descriptor_bits"] == 512
     assert results["meta"]["seeds"] == [0]
-    assert results["data"]["07"]["intersections"] == 39  # the KITTI 00/07 map, paper preset
+    assert results["data"]["07"]["intersections"] == 39  # the KITTI 00/07 map: 39 with either preset
     assert abs(results["data"]["07"]["distance_km"] - 0.69) < 0.03  # Table I: 0.69 km
     # The map-error floor: per sequence and frame-weighted, growing with K.
     floor = results["data"]["07"]

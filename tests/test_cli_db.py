@@ -37,7 +37,7 @@ def test_build_db_and_info(tiny, tmp_path, capsys):
         assert key in info
     assert info["symmetric_share"] == "0.750" and info["no_keypoint"] == "0 (none)"
     db = load_database(db_path)
-    assert db.config["roads"]["preset"] == "paper" and len(db) == 15
+    assert db.config["roads"]["preset"] == "drive" and len(db) == 15
 
 
 def test_build_db_with_a_baseline_and_options(tiny, tmp_path, capsys):

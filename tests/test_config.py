@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from clihelp import run_cli
+from clihelp import run_cli, run_cli_capture
 from interkey import config as cfgmod
 from interkey.config import Config
 from interkey.errors import ConfigError
@@ -28,7 +28,7 @@ def test_defaults_are_table_ii() -> None:
         8,
     )
     assert c.match.threshold == 50
-    assert c.roads.preset == "paper"
+    assert c.roads.preset == "drive"
 
 
 def test_partial_override_keeps_other_defaults(tmp_path: Path) -> None:
@@ -104,3 +104,31 @@ def test_sections_built_in_code_are_coerced_like_yaml() -> None:
     assert Config(lidar=lidar) == cfgmod.from_dict({"lidar": {"road_labels": [40, 44], "max_range_m": 50}})
     with pytest.raises(ConfigError, match="'match' must be a MatchConfig"):
         Config(match=3)  # type: ignore[arg-type]
+
+
+def test_paper_mode_sets_every_addition_back_and_keeps_the_rest() -> None:
+    base = Config().replace(sim=cfgmod.SimConfig(seed=7))
+    p = cfgmod.paper_mode(base)
+    assert p.roads.preset == "paper" and Config().roads.preset == "drive"
+    assert (p.lidar.junction_radius_m, p.lidar.refine_outer_m, p.lidar.building_min_keyframes) == (None, None, 1)
+    assert (p.lidar.spur_length_m, p.lidar.hole_area_m2, p.lidar.fill_footprint) == (0.0, 0.0, False)
+    assert p.describe.map_orientations == p.match.query_orientations == "characteristic"
+    assert (p.match.yaw_search_deg, p.match.ratio, p.localize.min_agreeing) == (0.0, None, 1)
+    assert p.register.enabled is False
+    # Everything outside PAPER_MODE is the caller's: the paper's tau^h, the seed, Table II.
+    assert (p.match.threshold, p.sim.seed, p.image.pixels) == (50, 7, 750)
+    for section, kv in cfgmod.PAPER_MODE.items():
+        for key, value in kv.items():
+            assert getattr(getattr(Config(), section), key) != value, f"{section}.{key} is already the paper's"
+
+
+def test_config_dump_paper_round_trips_and_wins_over_the_config_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    over = tmp_path / "c.yaml"
+    over.write_text("register:\n  enabled: true\n  lost_after: 5\n")
+    code, out, err = run_cli_capture(["config", "dump", "--paper", "--config", str(over)], capsys)
+    assert code == 0, err
+    got = cfgmod.from_dict(yaml.safe_load(out))
+    assert got.register.enabled is False and got.register.lost_after == 5
+    assert got == cfgmod.paper_mode(cfgmod.load(over))

@@ -47,3 +47,20 @@ def test_no_variant_changes_the_detections_and_each_changes_what_it_names() -> N
                 assert getattr(getattr(base, section), key) != value, (
                     f"{name}: {section}.{key} is the default"
                 )
+
+
+def test_the_sensitivity_study_switches_off_exactly_the_paper_mode() -> None:
+    """benchmarks/sensitivity.py's ADDITIONS, one at a time and all at once, are config.PAPER_MODE:
+    an addition added to one but not the other would leave the "paper" rows wrong."""
+    from benchmarks.sensitivity import ADDITIONS
+
+    from interkey.config import PAPER_MODE
+
+    union: dict[str, dict] = {}
+    for _, overrides in ADDITIONS:
+        for section, kv in overrides.items():
+            assert not set(kv) & set(union.get(section, {})), f"{section}: a key in two additions"
+            union.setdefault(section, {}).update(kv)
+    assert union == PAPER_MODE
+    paper = VARIANTS["paper (preset, refinement, registration, agreeing fixes off)"]
+    assert all(PAPER_MODE[s][k] == v for s, kv in paper.items() for k, v in kv.items())

@@ -69,9 +69,9 @@ class RoadsConfig(_Section):
     """Which OSM highways make the localizer's road graph (Sec. IV-A, DESIGN.md)."""
 
     preset: str = _f(
-        "paper",
-        "paper: residential/service/tertiary with a name; drive: every road a car may use; "
-        "custom: the highway list below",
+        "drive",
+        "drive (beyond the paper): every road a car may use, named or not; paper: residential/service/"
+        "tertiary with a name (Sec. IV-A); custom: the highway list below",
         choices=ROAD_PRESETS,
     )
     highways: tuple[str, ...] = _f(
@@ -226,7 +226,7 @@ class BaselinesConfig(_Section):
 
 
 SCAN_CONTEXT_THRESHOLD = 50
-BRISK_THRESHOLD = 80
+BRISK_THRESHOLD = 82
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is at least InterKey's at tau^h = 50."""
@@ -695,6 +695,35 @@ def dump_yaml(cfg: Config) -> str:
         doc = (type(section).__doc__ or "").strip().splitlines()[0]
         parts.append(f"# {doc}\n" + yaml.safe_dump({f.name: to_dict(section)}, sort_keys=False))
     return "\n".join(parts)
+
+
+PAPER_MODE: dict[str, dict[str, Any]] = {
+    "roads": {"preset": "paper"},
+    "lidar": {
+        "junction_radius_m": None,
+        "refine_outer_m": None,
+        "spur_length_m": 0.0,
+        "hole_area_m2": 0.0,
+        "building_min_height_m": None,
+        "building_min_keyframes": 1,
+        "fill_footprint": False,
+    },
+    "describe": {"map_orientations": "characteristic"},
+    "match": {"query_orientations": "characteristic", "yaw_search_deg": 0.0, "ratio": None},
+    "localize": {"min_agreeing": 1},
+    "register": {"enabled": False},
+}
+"""Section -> key -> value that sets every addition beyond the paper back to the paper's behaviour
+(README, "Departures from the paper"). The baselines' thresholds are not in it: the paper states
+tau^h = 50 for InterKey only."""
+
+
+def paper_mode(cfg: Config | None = None) -> Config:
+    """``cfg`` (default: the defaults) with every key of :data:`PAPER_MODE` set, the rest kept."""
+    cfg = Config() if cfg is None else cfg
+    return cfg.replace(
+        **{name: dataclasses.replace(getattr(cfg, name), **kv) for name, kv in PAPER_MODE.items()}
+    )
 
 
 def from_dict(data: Any, *, source: str = "config") -> Config:

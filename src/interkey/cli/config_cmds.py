@@ -14,6 +14,15 @@ app.add_typer(config_app, name="config")
 
 
 @config_app.command("dump")
-def dump(config: Path | None = ConfigOption) -> None:
-    """Print the resolved configuration (defaults = the paper's Table II) as YAML."""
-    typer.echo(cfgmod.dump_yaml(load_config(config)), nl=False)
+def dump(
+    config: Path | None = ConfigOption,
+    paper: bool = typer.Option(
+        False, "--paper", help="Every addition beyond the paper set back to the paper's behaviour (after --config)."
+    ),
+) -> None:
+    """Print the resolved configuration as YAML (save it to edit it, pass it back with --config).
+
+    With --paper, the paper mode: the keys of ``config.PAPER_MODE`` override the defaults and
+    --config alike (``interkey config dump --paper > paper.yaml``)."""
+    cfg = load_config(config)
+    typer.echo(cfgmod.dump_yaml(cfgmod.paper_mode(cfg) if paper else cfg), nl=False)
