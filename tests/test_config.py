@@ -110,7 +110,8 @@ def test_paper_mode_sets_every_addition_back_and_keeps_the_rest() -> None:
     base = Config().replace(sim=cfgmod.SimConfig(seed=7))
     p = cfgmod.paper_mode(base)
     assert p.roads.preset == "paper" and Config().roads.preset == "drive"
-    assert (p.lidar.junction_radius_m, p.lidar.refine_outer_m, p.lidar.building_min_keyframes) == (None, None, 1)
+    lidar = p.lidar
+    assert (lidar.junction_radius_m, lidar.refine_outer_m, lidar.building_min_keyframes) == (None, None, 1)
     assert (p.lidar.spur_length_m, p.lidar.hole_area_m2, p.lidar.fill_footprint) == (0.0, 0.0, False)
     assert p.describe.map_orientations == p.match.query_orientations == "characteristic"
     assert (p.match.yaw_search_deg, p.match.ratio, p.localize.min_agreeing) == (0.0, None, 1)
@@ -119,7 +120,8 @@ def test_paper_mode_sets_every_addition_back_and_keeps_the_rest() -> None:
     assert (p.match.threshold, p.sim.seed, p.image.pixels) == (50, 7, 750)
     for section, kv in cfgmod.PAPER_MODE.items():
         for key, value in kv.items():
-            assert getattr(getattr(Config(), section), key) != value, f"{section}.{key} is already the paper's"
+            default = getattr(getattr(Config(), section), key)
+            assert default != value, f"{section}.{key} is already the paper's"
 
 
 def test_config_dump_paper_round_trips_and_wins_over_the_config_file(

@@ -26,6 +26,7 @@ from test_osm_read import PLUS_PROJECTION, node_index, write_plus_map
 
 IMAGE = ImageConfig()  # 120 m at 0.16 m/px: M = 750, the node on the corner of pixel (375, 375)
 ODD = ImageConfig(size_m=120.16, resolution=0.16)  # M = 751: the node in the middle of pixel (375, 375)
+PAPER_ROADS = RoadsConfig(preset="paper")  # the plus map's nodes 1 and 6; the default drive preset adds 12
 
 
 def _graph(xy: list[tuple[float, float]], edges: list[tuple[int, int]]) -> RoadGraph:
@@ -61,7 +62,7 @@ def test_plus_junction_fills_the_centre_row_and_column() -> None:
 
 
 def test_odd_image_centres_the_plus_of_the_osm_map(plus_data: MapData) -> None:
-    imp = MapImprinter(plus_data, Config(image=ODD))
+    imp = MapImprinter(plus_data, Config(image=ODD, roads=PAPER_ROADS))
     assert imp.node_ids.tolist() == [1, 6]
     plus = imp.site(node_index(imp.graph, 1)).road
     expected = np.zeros((751, 751), dtype=bool)
@@ -154,7 +155,7 @@ def test_building_imprint_with_no_buildings() -> None:
 
 def test_map_sites(plus_data: MapData) -> None:
     calls: list[tuple[int, int]] = []
-    sites = map_sites(plus_data, Config(), progress=lambda d, t: calls.append((d, t)))
+    sites = map_sites(plus_data, Config(roads=PAPER_ROADS), progress=lambda d, t: calls.append((d, t)))
     assert [s.node_id for s in sites] == [1, 6]
     assert calls == [(1, 2), (2, 2)]
     s = sites[0]
