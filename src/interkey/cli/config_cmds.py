@@ -17,7 +17,7 @@ app.add_typer(config_app, name="config")
 def dump(
     config: Path | None = ConfigOption,
     paper: bool = typer.Option(
-        False, "--paper", help="Every addition beyond the paper set back to the paper's behaviour (after --config)."
+        False, "--paper", help="Every addition beyond the paper set back to the paper's (after --config)."
     ),
 ) -> None:
     """Print the resolved configuration as YAML (save it to edit it, pass it back with --config).
