@@ -45,6 +45,7 @@ VARIANTS: dict[str, Variant] = {
     "lost-track rule off": {"register": {"lost_after": 0}},
     "hold rule off (restart at once)": {"register": {"restart_after_m": 0.0}},
     "sequential verification on (dir. 4)": {"localize": {"verification": "sequence"}},
+    "road up to R^o = 40 m (dir. 1 off)": {"describe": {"road_reach_m": None}},
     "paper-preset database (dir. 2 off)": {"roads": {"preset": "paper"}},
     "paper (preset, refinement, registration, agreeing fixes off)": {
         "roads": {"preset": "paper"},

@@ -64,6 +64,7 @@ ADDITIONS = (
     ("agreeing fixes", {"localize": {"min_agreeing": 1}}),
     ("registration between intersections", {"register": {"enabled": False}}),
     ("drive-preset database", {"roads": {"preset": "paper"}}),
+    ("road within 20 m", {"describe": {"road_reach_m": None}}),
 )
 """Each addition to the paper and the setting that restores the paper's behaviour."""
 

@@ -10,7 +10,7 @@ import pytest
 
 from interkey.config import DescribeConfig
 from interkey.describe import REASON_EMPTY, REASON_FEW_BRANCHES, describe, mitigate_site
-from interkey.describe.mitigate import cast_rays, refine_point
+from interkey.describe.mitigate import cast_rays, refine_point, road_within
 from interkey.geo import metric_to_pixel, pixel_centres_to_metric
 from synthetic import SMALL_IMAGE, _polyline, small_describe_config, synthetic_site
 
@@ -158,3 +158,19 @@ def test_refined_building_imprint_is_ray_cast_from_the_refined_point():
     cols = np.nonzero(mit.building)[1]
     x = (cols + 0.5 - site.size / 2) * site.resolution
     assert x.max() < 16.0  # only the near box's front face and corners
+
+
+def test_road_within_keeps_the_road_up_to_the_reach_from_the_refined_point() -> None:
+    """A + junction: with ``road_reach_m`` 20 every kept road pixel centre lies within 20 m of the
+    refined point and every road pixel within it is kept; the buildings are untouched."""
+    site = synthetic_site([0.0, math.pi / 2, math.pi, 3 * math.pi / 2])
+    cfg = dataclasses.replace(DescribeConfig(), road_reach_m=None)  # the paper: road up to R^o
+    plain = mitigate_site(site, cfg)
+    near = mitigate_site(site, dataclasses.replace(cfg, road_reach_m=20.0))
+    np.testing.assert_array_equal(near.building, plain.building)
+    m, res = plain.road.shape[0], site.resolution
+    d_plain = np.hypot(*(pixel_centres_to_metric(*np.nonzero(plain.road), m, res) - plain.refined).T)
+    d_near = np.hypot(*(pixel_centres_to_metric(*np.nonzero(near.road), m, res) - plain.refined).T)
+    assert d_near.max() <= 20.0 and len(d_near) == int((d_plain <= 20.0).sum())
+    assert d_plain.max() > 40.0  # the paper's imprint runs to the image edge
+    np.testing.assert_array_equal(road_within(plain.road, plain.refined, res, 1000.0), plain.road)

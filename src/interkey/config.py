@@ -206,6 +206,14 @@ class DescribeConfig(_Section):
         "edge: it starts there (the characteristic branch then lies on a cell boundary)",
         choices=("centred", "edge"),
     )
+    road_reach_m: float | None = _f(
+        20.0,
+        "visibility by range (beyond the paper, issue 12's direction 1): the refined road imprint keeps "
+        "only the road within this distance of the refined point, both modalities and every method alike, "
+        "since the sensor sees side roads less deep than the map draws them; null: up to R^o, the paper",
+        min=1.0,
+        max=500.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -225,8 +233,8 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 50
-BRISK_THRESHOLD = 82
+SCAN_CONTEXT_THRESHOLD = 39
+BRISK_THRESHOLD = 46
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is at least InterKey's at tau^h = 50."""
@@ -708,7 +716,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "building_min_keyframes": 1,
         "fill_footprint": False,
     },
-    "describe": {"map_orientations": "characteristic"},
+    "describe": {"map_orientations": "characteristic", "road_reach_m": None},
     "match": {"query_orientations": "characteristic", "yaw_search_deg": 0.0, "ratio": None},
     "localize": {"min_agreeing": 1},
     "register": {"enabled": False},

@@ -140,6 +140,8 @@ def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = No
     refined = refine_point(starts, centroids, position, cfg.inner_radius_m)
     refined_road = refine_road(road, position, site.resolution, cfg.inner_radius_m, refined, starts)
     building = cast_rays(np.asarray(site.building, dtype=bool), refined, site.resolution, reach)
+    if cfg.road_reach_m is not None:
+        refined_road = road_within(refined_road, refined, site.resolution, cfg.road_reach_m)
     return Mitigation(position, site.resolution, branches, refined, refined_road, building, None)
 
 
@@ -416,4 +418,15 @@ def cast_rays(building: np.ndarray, origin: np.ndarray, resolution: float, reach
     head[1:] = ray_sorted[1:] != ray_sorted[:-1]
     seen = np.unique(pix[order[head]])
     out[rows[seen], cols[seen]] = True
+    return out
+
+
+def road_within(road: np.ndarray, origin: np.ndarray, resolution: float, reach_m: float) -> np.ndarray:
+    """The road pixels whose centre lies within ``reach_m`` of ``origin`` ((2,) metres, frame S);
+    (M, M) bool in and out."""
+    rows, cols = pixels(np.asarray(road, dtype=bool))
+    xy = pixel_centres_to_metric(rows, cols, road.shape[0], resolution) - np.asarray(origin, dtype=float)
+    far = np.einsum("ij,ij->i", xy, xy) > reach_m * reach_m
+    out = np.asarray(road, dtype=bool).copy()
+    out[rows[far], cols[far]] = False
     return out
