@@ -198,9 +198,11 @@ def keypoint_database(
     node_ids: np.ndarray,
     method: str = "interkey",
     source: str = "test",
+    config: dict | None = None,
 ) -> Database:
     """A database of one keypoint per intersection from given arrays: ``bits`` (N, nbytes) uint8,
-    ``xy`` (N, 2) metres in G, ``yaw`` (N,) radians, ``node_ids`` (N,) int64."""
+    ``xy`` (N, 2) metres in G, ``yaw`` (N,) radians, ``node_ids`` (N,) int64; ``config`` the
+    (partial) settings it says it was built with (default: the defaults)."""
     n = len(bits)
     return Database(
         method=method,
@@ -216,6 +218,6 @@ def keypoint_database(
         site_branches=np.full(n, 3, np.int32),
         site_reason=np.full(n, "", dtype="<U1"),
         projection=Projection(49.0, 8.4),
-        config={},
+        config={} if config is None else config,
         source=source,
     )

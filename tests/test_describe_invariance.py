@@ -9,6 +9,7 @@ other junction shapes of the set are 19-49 bits away.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -68,17 +69,21 @@ def test_rotated_and_shifted_copy_matches_and_its_pose_undoes_the_motion(name, m
         assert abs(wrap_angle(expected.yaw - kq.pose.yaw)) < math.radians(3.0)
 
 
-def test_different_junctions_are_far_apart(map_descriptions):
+@pytest.mark.parametrize(
+    ("road_reach_m", "margin"),
+    # The paper's road runs to R^o; the default cuts it at 20 m, where the four-way's branch at
+    # 80 degrees lies 3.5 m from the plus's at 90 (7 m at 40 m): still beyond the invariance bound.
+    [(None, 5), (20.0, 2)],
+)
+def test_different_junctions_are_far_apart(road_reach_m, margin):
     """The descriptor separates the shapes by more than the invariance bound."""
+    cfg = dataclasses.replace(CFG, road_reach_m=road_reach_m)
+    described = {name: describe(_site(name), cfg) for name in SCENES}
     names = list(SCENES)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
-            d = min(
-                _hamming(x.bits, y.bits)
-                for x in map_descriptions[a].keypoints
-                for y in map_descriptions[b].keypoints
-            )
-            assert d > MAX_BITS + 5, (a, b, d)
+            d = min(_hamming(x.bits, y.bits) for x in described[a].keypoints for y in described[b].keypoints)
+            assert d > MAX_BITS + margin, (a, b, d)
 
 
 def test_edge_alignment_puts_branches_on_cell_boundaries():

@@ -16,7 +16,9 @@ from interkey.match import Candidate, Matcher, accept, yaw_turns
 from synthetic import keypoint_database, synthetic_site
 
 
-def _db(bits: np.ndarray, method: str = "interkey", xy: np.ndarray | None = None, yaw=None) -> Database:
+def _db(
+    bits: np.ndarray, method: str = "interkey", xy: np.ndarray | None = None, yaw=None, config=None
+) -> Database:
     n = len(bits)
     xy = np.column_stack((np.arange(n, dtype=float) * 10.0, np.zeros(n))) if xy is None else xy
     return keypoint_database(
@@ -25,6 +27,7 @@ def _db(bits: np.ndarray, method: str = "interkey", xy: np.ndarray | None = None
         yaw=np.zeros(n) if yaw is None else yaw,
         node_ids=np.arange(100, 100 + n),
         method=method,
+        config=config,
     )
 
 
@@ -246,6 +249,17 @@ def test_yaw_turns_put_zero_first_and_are_off_at_zero_degrees():
     np.testing.assert_allclose(got, [0.0, 1.5, -1.5, 3.0, -3.0])
 
 
+ROAD_TO_R_O = {"describe": {"road_reach_m": None}}
+
+
+def _road_to_outer_radius() -> Config:
+    """The defaults with the road imprint drawn to R^o (``describe.road_reach_m: null``, the paper):
+    a turn of a few degrees moves the outer rings' cells under the long branches, which is what the
+    refinement tests below measure; the default 20 m cut leaves few road bits out there."""
+    c = Config()
+    return c.replace(describe=dataclasses.replace(c.describe, road_reach_m=None))
+
+
 def test_orientation_refinement_recovers_a_characteristic_orientation_a_few_degrees_off():
     """The map keypoint's orientation is 3.5 degrees off the query's (what eq. 6 gives when a
     branch is seen in part): described in its own orientation the query is many bits away; turned
@@ -255,7 +269,7 @@ def test_orientation_refinement_recovers_a_characteristic_orientation_a_few_degr
     from interkey.describe.pattern import encode, set_pixel_offsets
     from interkey.methods import get_method
 
-    cfg = Config()
+    cfg = _road_to_outer_radius()
     site = synthetic_site(np.radians([5, 115, 230]), modality="lidar")
     method = get_method("interkey", cfg)
     (kp,) = method.describe(site, symmetric_policy="smallest-angle").keypoints
@@ -263,7 +277,7 @@ def test_orientation_refinement_recovers_a_characteristic_orientation_a_few_degr
     offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.describe.outer_radius_m)
     off = math.radians(3.5)
     map_bits = np.stack([encode(offsets, kp.pose.yaw + off, cfg.describe), np.zeros(36, np.uint8)])
-    db = _db(map_bits, yaw=[0.0, 0.0])
+    db = _db(map_bits, yaw=[0.0, 0.0], config=ROAD_TO_R_O)
     plain = Matcher(db, cfg).site_matcher(_turned_config(0.0).match)(site)
     refined = Matcher(db, cfg).site_matcher(_turned_config(2.8).match)(site)
     exact = int(np.bitwise_count(encode(offsets, kp.pose.yaw + off, cfg.describe) ^ map_bits[0]).sum())
@@ -282,11 +296,11 @@ def test_scan_context_refinement_finds_a_turn_below_one_sector():
     9 with it; the unturned site is 0: the rest is the turned lines' pixels)."""
     from interkey.methods import get_method
 
-    cfg = Config()
+    cfg = _road_to_outer_radius()
     method = get_method("scan-context", cfg)
     site = synthetic_site(np.radians([5, 115, 230]), modality="map")
     turned = synthetic_site(np.radians([5, 115, 230]), modality="lidar", rotation_rad=math.radians(3.0))
-    db = _db(np.stack([method.describe(site).keypoints[0].bits]), "scan-context")
+    db = _db(np.stack([method.describe(site).keypoints[0].bits]), "scan-context", config=ROAD_TO_R_O)
     plain = Matcher(db, cfg).site_matcher(_turned_config(0.0).match)(turned)
     refined = Matcher(db, cfg).site_matcher(_turned_config(3.0).match)(turned)
     assert plain.candidates[0].distance >= 16
