@@ -53,6 +53,16 @@ def _seen_from(
     return ScanPoints(road=near(geometry.roads), building=near(geometry.buildings))
 
 
+def _windows(geometry: MapGeometry, true: np.ndarray, centres: range, seed: int) -> tuple[WindowScan, ...]:
+    """One window per centre frame of ``true`` (N, 3) poses, each seeing the map from its true pose
+    (:func:`_seen_from`) and available 10 frames later; the noise drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    return tuple(
+        WindowScan(centre=c, available=c + 10, points=_seen_from(geometry, SE2(*true[c]), rng))
+        for c in centres
+    )
+
+
 def test_line_samples_lie_on_their_segment_with_its_normal() -> None:
     s = LineSamples.from_segments(np.array([[0.0, 0.0]]), np.array([[3.0, 4.0]]), 0.5)
     assert len(s) == 11  # 5 m in steps of at most 0.5 m, both ends
@@ -145,12 +155,8 @@ def _drive(n: int, step: float) -> tuple[np.ndarray, np.ndarray]:
 def test_tracker_keeps_the_pose_on_the_map_where_odometry_drifts() -> None:
     geometry = _geometry(L_ROADS, L_BUILDINGS)
     true, odo = _drive(280, 1.0)
-    rng = np.random.default_rng(3)
     fix = Fix(query=0, centre=20, available=30, T_G_Lc=SE2(*true[20]))
-    scans = tuple(
-        WindowScan(centre=c, available=c + 10, points=_seen_from(geometry, SE2(*true[c]), rng))
-        for c in range(20, 270, 5)
-    )
+    scans = _windows(geometry, true, range(20, 270, 5), seed=3)
     paper, _ = track([fix], odo)
     poses, source, stats = track_registered([fix], odo, Tracking(geometry, scans, CFG))
     err_paper = np.hypot(*(paper[:, :2] - true[:, :2]).T)
@@ -292,11 +298,7 @@ def test_localize_frames_takes_the_configured_check_and_the_tracking() -> None:
 def test_tracker_holds_back_one_disagreeing_fix_while_the_map_confirms_the_track() -> None:
     geometry = _geometry(L_ROADS, L_BUILDINGS)
     true, odo = _drive(140, 1.0)
-    rng = np.random.default_rng(4)
-    scans = tuple(
-        WindowScan(centre=c, available=c + 10, points=_seen_from(geometry, SE2(*true[c]), rng))
-        for c in range(10, 130, 5)
-    )
+    scans = _windows(geometry, true, range(10, 130, 5), seed=4)
     wrong = SE2(30.0, 12.0, 0.0)
     fixes = [
         Fix(query=0, centre=10, available=20, T_G_Lc=SE2(*true[10])),
@@ -327,11 +329,7 @@ def test_tracker_drops_a_track_whose_windows_stop_fitting_the_map() -> None:
     # and there is no estimate until the true fix at frame 90 starts a new one.
     geometry = _geometry(L_ROADS, L_BUILDINGS)
     true, odo = _drive(140, 1.0)
-    rng = np.random.default_rng(5)
-    scans = tuple(
-        WindowScan(centre=c, available=c + 10, points=_seen_from(geometry, SE2(*true[c]), rng))
-        for c in range(10, 130, 5)
-    )
+    scans = _windows(geometry, true, range(10, 130, 5), seed=5)
     fixes = [
         Fix(query=0, centre=10, available=20, T_G_Lc=SE2(0.0, 60.0, 0.0) @ SE2(*true[10])),
         Fix(query=1, centre=90, available=100, T_G_Lc=SE2(*true[90])),
