@@ -25,7 +25,6 @@ queries and the map's intersections; and the map-error floor.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -34,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from interkey.config import Config
+from interkey.config import Config, with_overrides
 from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation import accuracy
 from interkey.evaluation.spread import mean_std
@@ -90,12 +89,10 @@ def fix_precision(errors: np.ndarray, radius_m: float = 10.0) -> float:
 
 def with_variant(cfg: Config, variant: Variant) -> Config:
     """``cfg`` with the variant's keys set; refuses a variant that would change the detections."""
-    changed = {}
-    for section, keys in variant.items():
+    for section in variant:
         if section in DETECTION_SECTIONS:
             raise ValueError(f"a variant may not set {section}.*: the detected sites are shared")
-        changed[section] = dataclasses.replace(getattr(cfg, section), **keys)
-    return cfg.replace(**changed)
+    return with_overrides(cfg, variant)
 
 
 def run_seed(seed: int, length_m: float, variants: dict[str, Variant]) -> dict[str, dict[str, dict]]:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from interkey.config import Config
+from interkey.config import Config, with_overrides
 from interkey.database import build_database
 from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation.accuracy import ground_truth_in, matchable_xy, with_seed
@@ -51,10 +51,6 @@ VARIANTS: dict[str, dict[str, dict[str, object]]] = {
     "sequence+register": {"localize": {"verification": "sequence"}},
 }
 """Each variant's changes to the default configuration (section -> key -> value)."""
-
-
-def _variant(cfg: Config, changes: dict[str, dict[str, object]]) -> Config:
-    return cfg.replace(**{sec: dataclasses.replace(getattr(cfg, sec), **kv) for sec, kv in changes.items()})
 
 
 def prepare(seed: int, length: float, cfg: Config, cache: Path | None) -> dict:
@@ -91,7 +87,7 @@ def one_seed(seed: int, length: float, cfg: Config, cache: Path | None = None) -
     d = prepare(seed, length, cfg, cache)
     out = {}
     for name, changes in VARIANTS.items():
-        vc = _variant(cfg, changes)
+        vc = with_overrides(cfg, changes)
         geometry = MapGeometry.build(d["data"], vc.register)
         tracking = tracking_for(d["sites"], geometry, vc.register)
         poses, _ = localize_frames(
@@ -120,9 +116,7 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=None, help="keep each drive's matched sites here")
     ap.add_argument("--preset", choices=("paper", "drive"), default=None, help="the database's road preset")
     args = ap.parse_args()
-    cfg = Config()
-    if args.preset is not None:
-        cfg = cfg.replace(roads=dataclasses.replace(cfg.roads, preset=args.preset))
+    cfg = Config() if args.preset is None else with_overrides(Config(), {"roads": {"preset": args.preset}})
     seeds = [int(s) for s in args.seeds.split(",")]
     rows: dict[str, list[dict[str, float]]] = {name: [] for name in VARIANTS}
     print(f"database road preset: {cfg.roads.preset}")

@@ -17,6 +17,7 @@ import functools
 import math
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -726,12 +727,16 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
 tau^h = 50 for InterKey only."""
 
 
+def with_overrides(cfg: Config, overrides: Mapping[str, Mapping[str, Any]]) -> Config:
+    """``cfg`` with ``overrides`` (section -> key -> value) set, every other key kept; each
+    section's own checks run on the result."""
+    changed = {name: dataclasses.replace(getattr(cfg, name), **kv) for name, kv in overrides.items()}
+    return cfg.replace(**changed)
+
+
 def paper_mode(cfg: Config | None = None) -> Config:
     """``cfg`` (default: the defaults) with every key of :data:`PAPER_MODE` set, the rest kept."""
-    cfg = Config() if cfg is None else cfg
-    return cfg.replace(
-        **{name: dataclasses.replace(getattr(cfg, name), **kv) for name, kv in PAPER_MODE.items()}
-    )
+    return with_overrides(Config() if cfg is None else cfg, PAPER_MODE)
 
 
 def from_dict(data: Any, *, source: str = "config") -> Config:
