@@ -5,11 +5,13 @@ memory, so the numbers are those of a system that receives scans from a sensor: 
 accumulate (one new keyframe enters the cache, as in steady state), imprint (rasterise, close /
 open, thin, prune), detect, describe (every branch orientation, the default, each turned by the
 orientation refinement's turns), query (top-10 over all of them against the town's database, in
-one pass), register (the window's centreline and building points thinned and aligned with the map
-around the true pose, ``register.enabled``; the Kalman update after it is a few 3 x 3 products and
-not timed).
+one pass; its pool of ``match.verify_pool`` with geometric verification), verify (the geometric
+verification of that pool, ``match.verify_geometry``: a rough fit of every candidate, the
+registration of the best few), register (the window's centreline and building points thinned and
+aligned with the map around the true pose, ``register.enabled``; the Kalman update after it is a
+few 3 x 3 products and not timed).
 
-    python -m benchmarks.bench_pipeline [--length 1500] [--seed 0] [--yaw-search DEG]
+    python -m benchmarks.bench_pipeline [--length 1500] [--seed 0] [--yaw-search DEG] [--no-verify]
 
 Prints the median and the 90th percentile of each stage and of their sum, and the machine.
 """
@@ -36,11 +38,12 @@ from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect, site_from
 from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
-from interkey.match import Matcher, yaw_turns
+from interkey.match import Matcher, SiteMatch, yaw_turns
 from interkey.osm.read import read_map
 from interkey.sim.town import write_town
 from interkey.track.register import MapGeometry, ScanPoints, register
 from interkey.types import Scan
+from interkey.verify_geometry import verifier_for
 
 
 class _Recorded:
@@ -77,6 +80,7 @@ def main() -> None:
     ap.add_argument(
         "--yaw-search", type=float, default=None, help="match.yaw_search_deg (default: the configuration's)"
     )
+    ap.add_argument("--no-verify", action="store_true", help="match.verify_geometry off")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import cv2
@@ -85,6 +89,8 @@ def main() -> None:
     cfg = Config()
     if args.yaw_search is not None:
         cfg = cfg.replace(match=dataclasses.replace(cfg.match, yaw_search_deg=args.yaw_search))
+    if args.no_verify:
+        cfg = cfg.replace(match=dataclasses.replace(cfg.match, verify_geometry=False))
     with TemporaryDirectory() as tmp:
         data = read_map(write_town(Path(tmp) / "town.osm", seed=args.seed))
     db = build_database(data, cfg)
@@ -98,10 +104,14 @@ def main() -> None:
     keyframes = select_keyframes(sim.odometry, cfg.keyframes)
     seq = _Recorded(sim, keyframes)
     cache = KeyframeCache(seq, cfg)
-    geometry = MapGeometry.build(data, cfg.register) if cfg.register.enabled else None
+    wanted = cfg.register.enabled or cfg.match.verify_geometry
+    geometry = MapGeometry.build(data, cfg.register) if wanted else None
+    verifier = verifier_for(method, geometry, cfg)
+    # With geometric verification the query retrieves its pool, and the verifier keeps the top-10.
+    pool = max(cfg.match.top_n, cfg.match.verify_pool) if verifier is not None else cfg.match.top_n
     gt = ground_truth_in(sim, db.projection)
     stages: dict[str, list[float]] = {
-        k: [] for k in ("accumulate", "imprint", "detect", "describe", "query", "register")
+        k: [] for k in ("accumulate", "imprint", "detect", "describe", "query", "verify", "register")
     }
     totals = []
     for win in windows(keyframes, cfg.keyframes):
@@ -115,8 +125,20 @@ def main() -> None:
             )
             if desc.ok:
                 bits = np.stack([kp.bits for kp in desc.keypoints])
-                _timed(lambda b=bits: matcher.query_keypoints(b, top_n=cfg.match.top_n), stages["query"])
-        if geometry is not None:
+                found = _timed(lambda b=bits: matcher.query_keypoints(b, top_n=pool), stages["query"])
+                if verifier is not None:
+                    cands, which = found  # type: ignore[misc]
+                    match = SiteMatch(
+                        keypoint=desc.keypoints[int(which[0])],
+                        keypoints=desc.keypoints,
+                        candidates=tuple(cands),
+                        sources=tuple(int(w) for w in which),
+                    )
+                    pts = ScanPoints.from_imprints(
+                        imprints.skeleton, imprints.building, imprints.resolution, cfg.register
+                    )
+                    _timed(lambda s=site, m=match, p=pts: verifier(s, m, p), stages["verify"])
+        if geometry is not None and cfg.register.enabled:
 
             def registered(i=imprints, c=win.centre) -> object:
                 pts = ScanPoints.from_imprints(i.skeleton, i.building, i.resolution, cfg.register)
@@ -127,6 +149,9 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one thread used")
     print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")
     print(f"orientation refinement: {cfg.match.yaw_search_deg:g} degrees, {len(turns)} turns per orientation")
+    if verifier is not None:
+        m = cfg.match
+        print(f"geometric verification: pool {pool}, {m.verify_registrations} registrations per query")
     print(f"{'stage':<12}{'median ms':>11}{'p90 ms':>9}{'n':>6}")
     for k, v in stages.items():
         if v:

@@ -43,6 +43,7 @@ METHOD = "interkey"
 VARIANTS: dict[str, Variant] = {
     "defaults (every direction kept)": {},
     "parking counts as road (before the parking change)": {"lidar": {"road_labels": (40, 44, 60)}},
+    "geometric verification off (dir. 6)": {"match": {"verify_geometry": False}},
     "orientation refinement off (dir. 3)": {"match": {"yaw_search_deg": 0.0}},
     "registration off (dir. 5)": {"register": {"enabled": False}},
     "lost-track rule off": {"register": {"lost_after": 0}},
@@ -50,9 +51,9 @@ VARIANTS: dict[str, Variant] = {
     "sequential verification on (dir. 4)": {"localize": {"verification": "sequence"}},
     "road up to R^o = 40 m (dir. 1 off)": {"describe": {"road_reach_m": None}},
     "paper-preset database (dir. 2 off)": {"roads": {"preset": "paper"}},
-    "paper (preset, refinement, registration, agreeing fixes off)": {
+    "paper (preset, refinement, verification, registration, agreeing fixes off)": {
         "roads": {"preset": "paper"},
-        "match": {"yaw_search_deg": 0.0},
+        "match": {"yaw_search_deg": 0.0, "verify_geometry": False},
         "register": {"enabled": False},
         "localize": {"min_agreeing": 1},
     },

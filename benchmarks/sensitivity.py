@@ -61,6 +61,7 @@ ADDITIONS = (
     ("every-branch query", {"match": {"query_orientations": "characteristic"}}),
     ("orientation refinement", {"match": {"yaw_search_deg": 0.0}}),
     ("ratio test", {"match": {"ratio": None}}),
+    ("geometric verification", {"match": {"verify_geometry": False}}),
     ("agreeing fixes", {"localize": {"min_agreeing": 1}}),
     ("registration between intersections", {"register": {"enabled": False}}),
     ("drive-preset database", {"roads": {"preset": "paper"}}),

@@ -38,6 +38,7 @@ from interkey.osm.read import read_map
 from interkey.pipeline import detect_queries, localize_frames, match_queries, tracking_for
 from interkey.sim.town import write_town
 from interkey.track.register import MapGeometry
+from interkey.verify_geometry import verifier_for
 
 KEYS = ("top1", "recall_2m", "recall_5m", "estimated", "fix_precision")
 
@@ -66,9 +67,11 @@ def prepare(seed: int, length: float, cfg: Config, cache: Path | None) -> dict:
     seq = SimulatedSequence.random(data, length, cfg.sim, name=f"town{seed}")
     on = cfg.replace(register=dataclasses.replace(cfg.register, enabled=True))
     sites = detect_queries(seq, on)
+    matcher = Matcher(db, cfg)
+    verifier = verifier_for(matcher.method, MapGeometry.build(data, cfg.register), cfg)
     out = {
         "name": seq.name,
-        "records": match_queries(sites, Matcher(db, cfg), cfg.match),
+        "records": match_queries(sites, matcher, cfg.match, verifier=verifier),
         "sites": sites,
         "odometry": np.asarray(seq.odometry),
         "gt": ground_truth_in(seq, db.projection),

@@ -26,13 +26,14 @@ LAYERS: dict[int, tuple[str, ...]] = {
     6: ("methods", "datasets"),
     7: ("database",),
     8: ("match", "tiles"),
-    9: ("pipeline", "build"),
-    10: ("exports",),
-    11: ("run_folder",),
-    12: ("evaluation",),
-    13: ("viz",),
-    14: ("cli",),
-    15: ("__main__",),
+    9: ("verify_geometry",),
+    10: ("pipeline", "build"),
+    11: ("exports",),
+    12: ("run_folder",),
+    13: ("evaluation",),
+    14: ("viz",),
+    15: ("cli",),
+    16: ("__main__",),
 }
 """Layer of every top-level module or package of ``interkey`` (``"interkey"``: the package's own
 ``__init__``). A module may import modules of its own top-level package and of lower layers only."""

@@ -60,8 +60,14 @@ def test_localize_writes_the_run_folder(localized: Path, drive: dict[str, Path])
     assert all(len(q["candidates"]) == 10 for q in described)
     ranks = [c["rank"] for c in described[0]["candidates"]]
     assert ranks == list(range(1, 11))
-    distances = [c["distance"] for c in described[0]["candidates"]]
-    assert distances == sorted(distances)
+    # Geometric verification (the default): the candidates tried against the map come first, best
+    # fit first; the untried follow in the descriptor's order.
+    for q in described:
+        tried = [c["fit"] for c in q["candidates"] if c["fit"] is not None]
+        assert 1 <= len(tried) <= 4 and tried == sorted(tried, reverse=True)
+        assert all(c["fit"] is not None for c in q["candidates"][: len(tried)])
+        untried = [c["distance"] for c in q["candidates"][len(tried) :]]
+        assert untried == sorted(untried)
     csv = (localized / "trajectory.csv").read_text().splitlines()
     assert csv[0] == "frame,time,x,y,lat,lon,yaw_deg,query,node_id"
     assert len(csv) == frames + 1
@@ -327,6 +333,11 @@ def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> 
     assert lines["true_rank"] == "1"
     assert float(lines["position_error_m"]) < 1.5
     assert lines["accepted"].startswith("yes")
+    # Geometric verification (match.verify_geometry): the real window's centreline and building
+    # points fit the map at the junction's implied pose (0.80 of them) far better than at any other
+    # candidate's (0.43), so the fix passes verify_min_share and verify_margin.
+    fit = float(lines["accepted"].split("fit ")[1].split()[0])
+    assert fit >= 0.7
     assert picture.is_file()
 
 

@@ -64,5 +64,5 @@ def test_the_sensitivity_study_switches_off_exactly_the_paper_mode() -> None:
             assert not set(kv) & set(union.get(section, {})), f"{section}: a key in two additions"
             union.setdefault(section, {}).update(kv)
     assert union == PAPER_MODE
-    paper = VARIANTS["paper (preset, refinement, registration, agreeing fixes off)"]
+    paper = VARIANTS["paper (preset, refinement, verification, registration, agreeing fixes off)"]
     assert all(PAPER_MODE[s][k] == v for s, kv in paper.items() for k, v in kv.items())

@@ -237,8 +237,8 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 30
-BRISK_THRESHOLD = 100
+SCAN_CONTEXT_THRESHOLD = 59
+BRISK_THRESHOLD = 153
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is at least InterKey's at tau^h = 50."""
@@ -340,6 +340,35 @@ class MatchConfig(_Section):
         0.85,
         "distinctiveness test (beyond the paper): accept only when the best distance is at most this "
         "times the best distance to another intersection (null: the paper's threshold alone)",
+        min=0.0,
+        max=1.0,
+    )
+    verify_geometry: bool = _f(
+        True,
+        "geometric verification (beyond the paper): every candidate is tried by the registration from "
+        "the vehicle pose it implies, the candidates are re-ranked by the share of the window's road and "
+        "building points that then fit the map, and the best is accepted by verify_min_share and "
+        "verify_margin in place of the ratio test (false: the descriptor's ranking and decision alone)",
+    )
+    verify_min_share: float = _f(
+        0.5, "geometric verification: the best candidate's points that fit the map, at least this share",
+        min=0.0, max=1.0,
+    )  # fmt: skip
+    verify_pool: int = _f(
+        30, "geometric verification: candidates retrieved and tried (the best top_n of them are returned)",
+        min=1, max=1000,
+    )  # fmt: skip
+    verify_registrations: int = _f(
+        4,
+        "geometric verification: candidates registered, those of the pool whose points lie nearest the map "
+        "at their implied pose",
+        min=1,
+        max=1000,
+    )
+    verify_margin: float = _f(
+        0.2,
+        "geometric verification: the best candidate's fit exceeds every other intersection's by at least "
+        "this share",
         min=0.0,
         max=1.0,
     )
@@ -721,7 +750,12 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "fill_footprint": False,
     },
     "describe": {"map_orientations": "characteristic", "road_reach_m": None},
-    "match": {"query_orientations": "characteristic", "yaw_search_deg": 0.0, "ratio": None},
+    "match": {
+        "query_orientations": "characteristic",
+        "yaw_search_deg": 0.0,
+        "ratio": None,
+        "verify_geometry": False,
+    },
     "localize": {"min_agreeing": 1},
     "register": {"enabled": False},
 }

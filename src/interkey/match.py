@@ -57,6 +57,8 @@ class Candidate:
     * ``pose`` -- ``T_G_Y``: that position and the keypoint's orientation in G, turned by the
       method's relative yaw, so that it is the map pose of the query's keypoint frame (eq. 8 uses
       it with the query's ``T_Lc_I``).
+    * ``fit`` -- share of the window's points that fit the map at the pose this candidate implies,
+      in [0, 1] (:mod:`interkey.verify_geometry`); ``None`` when it was not tried.
     """
 
     rank: int
@@ -65,6 +67,7 @@ class Candidate:
     distance: int
     xy: np.ndarray
     pose: SE2
+    fit: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,6 +80,8 @@ class SiteMatch:
     * ``accepted`` -- the best candidate passed the decision (:func:`decide`).
     * ``reason`` -- why there is no keypoint or no candidate, else ``None``.
     * ``keypoints`` -- every query keypoint (one per orientation queried), ``keypoint`` among them.
+    * ``sources`` -- for each candidate, the position in ``keypoints`` of the query keypoint that
+      retrieved it.
     """
 
     keypoint: Keypoint | None = None
@@ -84,6 +89,7 @@ class SiteMatch:
     accepted: bool = False
     reason: str | None = None
     keypoints: tuple[Keypoint, ...] = ()
+    sources: tuple[int, ...] = ()
 
 
 def accept(candidate: Candidate, threshold: int) -> bool:
@@ -279,7 +285,13 @@ class Matcher:
         threshold = decision_threshold(self.method, cfg)
         accepted = decide(best, cfg, threshold=threshold)
         kp = desc.keypoints[int(which[0])]
-        return SiteMatch(keypoint=kp, keypoints=desc.keypoints, candidates=best, accepted=accepted)
+        return SiteMatch(
+            keypoint=kp,
+            keypoints=desc.keypoints,
+            candidates=best,
+            accepted=accepted,
+            sources=tuple(int(w) for w in which),
+        )
 
     def _rows_near(self, prior_xy: np.ndarray | None, radius: float | None) -> np.ndarray | None:
         """Physical positions of the keypoints within ``radius`` of ``prior_xy`` (None: all)."""

@@ -21,7 +21,7 @@ import dataclasses
 import itertools
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +32,7 @@ from .database import Database
 from .errors import InterkeyError, SequenceError
 from .geo import SE2
 from .lidar.accumulate import KeyframeCache, accumulate
-from .lidar.detect import detect, detect_site, site_from
+from .lidar.detect import detect, site_from
 from .lidar.imprint import make_imprints
 from .lidar.keyframes import Window, sequence_keyframes, windows
 from .localize import Fix, consistent_fixes, georeference, track
@@ -43,6 +43,7 @@ from .track.register import MapGeometry, ScanPoints
 from .track.tracker import Tracking, WindowScan, odometry_distance, track_registered
 from .track.verify import Detection, verified_fixes
 from .types import MapData, ScanSequence, Site
+from .verify_geometry import GeometricVerifier, verifier_for
 
 log = logging.getLogger(__name__)
 
@@ -146,7 +147,7 @@ def detect_queries(
         site = site_from(detect(imprints, cfg))
         reason = None if site is not None else "no intersection detected"
         scan = None
-        if cfg.register.enabled:
+        if cfg.register.enabled or cfg.match.verify_geometry:
             scan = ScanPoints.from_imprints(
                 imprints.skeleton, imprints.building, imprints.resolution, cfg.register
             )
@@ -174,12 +175,30 @@ def match_queries(
     cfg: MatchConfig,
     *,
     prior_xy: np.ndarray | None = None,
+    verifier: GeometricVerifier | None = None,
 ) -> list[QueryRecord]:
     """Describe every detected site as ``matcher``'s database does, retrieve the top-N candidates
     and decide (:meth:`~interkey.match.Matcher.site_matcher`; ``prior_xy``, (2,) metres in G,
-    restricts the candidates to ``cfg.prior_radius_m`` around it)."""
-    match_site = matcher.site_matcher(cfg, prior_xy=prior_xy)
-    return [_record(qs, match_site(qs.site) if qs.site is not None else None) for qs in sites]
+    restricts the candidates to ``cfg.prior_radius_m`` around it); with ``verifier``
+    (:func:`~interkey.verify_geometry.verifier_for`) the candidates are re-ranked and decided by
+    how well the window's points fit the map at each."""
+    match_site = _site_matcher(matcher, cfg, prior_xy, verifier)
+    return [_record(qs, match_site(qs.site, qs.scan) if qs.site is not None else None) for qs in sites]
+
+
+def _site_matcher(
+    matcher: Matcher, cfg: MatchConfig, prior_xy: np.ndarray | None, verifier: GeometricVerifier | None
+) -> Callable[[Site, ScanPoints | None], SiteMatch]:
+    """Match one site (:meth:`~interkey.match.Matcher.site_matcher`) and, with ``verifier``, verify
+    its candidates with the window's points; the verifier tries a pool of ``cfg.verify_pool``
+    candidates and keeps the best ``cfg.top_n``."""
+    if verifier is None:
+        plain = matcher.site_matcher(cfg, prior_xy=prior_xy)
+        return lambda site, _scan: plain(site)
+    pooled = matcher.site_matcher(
+        dataclasses.replace(cfg, top_n=max(cfg.top_n, cfg.verify_pool)), prior_xy=prior_xy
+    )
+    return lambda site, scan: verifier(site, pooled(site), scan)
 
 
 def _record(qs: QuerySite, match: SiteMatch | None) -> QueryRecord:
@@ -279,17 +298,18 @@ def tracking_for(
 
 
 def map_geometry(data: MapData | None, db: Database, cfg: Config) -> MapGeometry | None:
-    """The map of the tracking (``register.enabled``) and the sequential verification
-    (``localize.verification: sequence``): ``data``, else the map the database was built from when
-    that file is still there; ``None`` when neither feature is on, and (with a warning) when
-    neither map is at hand."""
-    if not cfg.register.enabled and cfg.localize.verification != "sequence":
+    """The map of the tracking (``register.enabled``), the geometric verification
+    (``match.verify_geometry``) and the sequential verification (``localize.verification:
+    sequence``): ``data``, else the map the database was built from when that file is still there;
+    ``None`` when no such feature is on, and (with a warning) when neither map is at hand."""
+    if not (cfg.register.enabled or cfg.match.verify_geometry or cfg.localize.verification == "sequence"):
         return None
     if data is None:
         source = Path(db.source) if db.source else None
         if source is None or not source.is_file():
             log.warning(
-                "registration and sequential verification are off: the database's map %s is not at hand",
+                "registration, geometric and sequential verification are off: the database's map %s "
+                "is not at hand",
                 db.source or "(unnamed)",
             )
             return None
@@ -348,17 +368,26 @@ def query_window(
     cfg: Config,
     *,
     prior_xy: np.ndarray | None = None,
+    verifier: GeometricVerifier | None = None,
 ) -> WindowQuery:
-    """Accumulate, detect, describe and match one window (Sec. III-B .. III-D; ``prior_xy``: see
-    :func:`match_queries`)."""
-    site = detect_site(accumulate(seq, window, cfg), cfg)
+    """Accumulate, detect, describe and match one window (Sec. III-B .. III-D; ``prior_xy`` and
+    ``verifier``: see :func:`match_queries`)."""
+    imprints = make_imprints(accumulate(seq, window, cfg), cfg)
+    site = site_from(detect(imprints, cfg))
+    scan = None
+    if verifier is not None:
+        scan = ScanPoints.from_imprints(
+            imprints.skeleton, imprints.building, imprints.resolution, cfg.register
+        )
     qs = QuerySite(
         index=window.index,
         window=window,
         site=site,
         reason=None if site is not None else "no intersection detected",
+        scan=scan,
     )
-    match = matcher.site_matcher(cfg.match, prior_xy=prior_xy)(site) if site is not None else None
+    match_site = _site_matcher(matcher, cfg.match, prior_xy, verifier)
+    match = match_site(site, scan) if site is not None else None
     return WindowQuery(site=qs, match=match, record=_record(qs, match))
 
 
@@ -379,7 +408,8 @@ def run(
     geometry = map_geometry(map_data, db, cfg)
     cache = KeyframeCache(seq, cfg)
     sites = detect_queries(seq, cfg, progress=progress, cache=cache)
-    records = match_queries(sites, matcher, cfg.match, prior_xy=prior_xy)
+    verifier = verifier_for(matcher.method, geometry, cfg)
+    records = match_queries(sites, matcher, cfg.match, prior_xy=prior_xy, verifier=verifier)
     tracking = tracking_for(sites, geometry, cfg.register)
     junctions = geometry.junctions if geometry is not None else None
     poses, source = localize_frames(

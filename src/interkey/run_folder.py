@@ -195,6 +195,7 @@ def record_to_json(rec: QueryRecord) -> dict[str, object]:
             "x": float(c.xy[0]),
             "y": float(c.xy[1]),
             "yaw": float(c.pose.yaw),
+            "fit": None if c.fit is None else float(c.fit),
         }
         cands.append(entry)
     out: dict[str, object] = {
@@ -226,6 +227,7 @@ def _record_from_json(d: dict) -> QueryRecord:
             distance=int(c["distance"]),
             xy=np.array([c["x"], c["y"]], dtype=float),
             pose=SE2(float(c["x"]), float(c["y"]), float(c["yaw"])),
+            fit=None if c.get("fit") is None else float(c["fit"]),
         )
         for c in d["candidates"]
     )

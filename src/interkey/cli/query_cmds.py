@@ -25,6 +25,7 @@ from .run_cmds import (
 )
 
 if TYPE_CHECKING:
+    from ..config import MatchConfig
     from ..database import Database
     from ..match import Candidate
     from ..pipeline import WindowQuery
@@ -87,7 +88,8 @@ def query(
     from ..formats import kitti as kf
     from ..match import Matcher
     from ..methods import decision_threshold
-    from ..pipeline import few_frames_config, frames_window, query_window
+    from ..pipeline import few_frames_config, frames_window, map_geometry, query_window
+    from ..verify_geometry import verifier_for
 
     if out is not None:
         check_not_input(out, db, map_path, config)
@@ -121,15 +123,16 @@ def query(
     for key, old, new in relaxed:
         typer.echo(f"relaxed: {key} {old} -> {new} (for {len(wanted)} frames)")
     matcher = Matcher(database, cfg)
-    result = query_window(seq, window, matcher, cfg)
-    _print_result(result, database, decision_threshold(database.method, cfg.match))
+    verifier = verifier_for(matcher.method, map_geometry(None, database, cfg), cfg)
+    result = query_window(seq, window, matcher, cfg, verifier=verifier)
+    _print_result(result, database, decision_threshold(database.method, cfg.match), cfg.match)
     _print_truth(seq, database, result, cfg)
     if out is not None and result.match is not None and result.match.candidates:
         _draw(out, result, database, map_path)
         typer.echo(f"wrote {out}")
 
 
-def _print_result(result: WindowQuery, database: Database, threshold: int) -> None:
+def _print_result(result: WindowQuery, database: Database, threshold: int, match_cfg: MatchConfig) -> None:
     rec = result.record
     frame = f"L_{rec.centre}"
     if rec.detected is None:
@@ -149,18 +152,30 @@ def _print_result(result: WindowQuery, database: Database, threshold: int) -> No
     if not rec.candidates:
         typer.echo(f"candidates: none ({rec.reason})")
         return
-    typer.echo(f"candidates (top {len(rec.candidates)}):")
-    typer.echo(
-        f"  {'rank':>4}  {'node_id':>20}  {'bits':>4}  {'x_m':>9}  {'y_m':>9}  {'lat':>11}  {'lon':>11}"
-    )
+    fits = any(c.fit is not None for c in rec.candidates)
+    typer.echo(f"candidates (top {len(rec.candidates)}{', re-ranked by fit' if fits else ''}):")
+    header = f"  {'rank':>4}  {'node_id':>20}  {'bits':>4}  {'x_m':>9}  {'y_m':>9}  {'lat':>11}  {'lon':>11}"
+    typer.echo(header + (f"  {'fit':>5}" if fits else ""))
     for c in rec.candidates:
-        typer.echo("  " + _candidate_line(c, database))
+        line = "  " + _candidate_line(c, database)
+        if fits:
+            line += "      -" if c.fit is None else f"  {c.fit:>5.2f}"
+        typer.echo(line)
     best = rec.candidates[0]
     verdict = "yes" if rec.accepted else "no"
     within = best.distance <= threshold
     why = f"distance {best.distance} {'<=' if within else '>'} threshold {threshold}"
     if within and not rec.accepted:
-        why += ", but not distinctive (match.ratio)"
+        why += (
+            f", but the fit is below match.verify_min_share {match_cfg.verify_min_share} or not "
+            f"match.verify_margin {match_cfg.verify_margin} above another intersection's"
+            if fits
+            else ", but not distinctive (match.ratio)"
+        )
+    elif within and fits:
+        why += (
+            f", fit {best.fit:.2f} of the points" if best.fit is not None else ", not tried against the map"
+        )
     typer.echo(f"accepted: {verdict} ({why})")
     if rec.T_G_Lc is not None:
         T = rec.T_G_Lc

@@ -46,6 +46,7 @@ from ..pipeline import QuerySite, RunResult, detect_queries, localize_frames, ma
 from ..progress import ProgressFn
 from ..track.register import MapGeometry
 from ..types import MapData, Scan, ScanSequence
+from ..verify_geometry import verifier_for
 from . import metrics, report, spread
 from .evaluate import SequenceEvaluation, evaluate_run
 from .published import display_name
@@ -187,12 +188,14 @@ def evaluate_sites(
     (``extra``: figures of the sequence written beside every method's, e.g. :func:`map_floor`)."""
     gt = ground_truth_in(seq, bundle.projection)
     out: dict[str, MethodRun] = {}
-    wanted = cfg.register.enabled or cfg.localize.verification == "sequence"
+    wanted = cfg.register.enabled or cfg.match.verify_geometry or cfg.localize.verification == "sequence"
     geometry = MapGeometry.build(bundle.data, cfg.register) if wanted and bundle.data else None
     tracking = tracking_for(sites, geometry, cfg.register)
     junctions = geometry.junctions if geometry is not None else None
     for name, db in bundle.databases.items():
-        records = match_queries(sites, Matcher(db, cfg), cfg.match)
+        matcher = Matcher(db, cfg)
+        verifier = verifier_for(matcher.method, geometry, cfg)
+        records = match_queries(sites, matcher, cfg.match, verifier=verifier)
         poses, source = localize_frames(
             records, seq.odometry, cfg.localize, tracking=tracking, junctions_xy=junctions
         )

@@ -1,0 +1,185 @@
+"""Geometric verification of a query's candidates (beyond the paper, ``match.verify_geometry``).
+
+The descriptor compares 288 coarse cells, so map intersections of the same shape (two straight
+streets crossing, buildings at the corners) can be as near to a query as its own intersection:
+the true one is then second or fifth among the top-N. Each candidate implies a vehicle pose
+(eq. 8), and at that pose the window's road centreline and building points (the registration's
+:class:`~interkey.track.register.ScanPoints`, frame L_c) either lie on the map's centrelines and
+building outlines or they do not; a look-alike 200 m away fits the 288 cells but not the metres.
+
+So the matcher retrieves a pool of ``match.verify_pool`` candidates; a rough fit at each implied
+pose as it is (:func:`rough_fits`, one nearest-neighbour query) picks the
+``match.verify_registrations`` worth trying, and each of those is tried by the registration
+(:func:`~interkey.track.register.register`, a point-to-line ICP from the implied pose, which
+absorbs the metre and the few degrees a fix is off): its *fit* is the share of the window's
+points within ``register.inlier_m`` of the map after it (whatever the registration's own verdict
+on the correction). The candidates are re-ranked, the tried ones by fit, the untried after them
+in the descriptor's order, and the decision on the new best replaces the descriptor's ratio test
+by a geometric one (:func:`geometric_decision`): its descriptor distance within the method's
+threshold, its fit at least ``match.verify_min_share`` and at least ``match.verify_margin`` above
+the fit of every other intersection tried. Every descriptor method gets the same verification.
+
+Frames: candidate poses and the map geometry are in G (metres); the scan points in L_c.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config, MatchConfig, RegisterConfig
+from .geo import SE2
+from .localize import georeference
+from .match import Candidate, SiteMatch
+from .methods import DescriptorMethod, decision_threshold
+from .track.register import MapGeometry, ScanPoints, register
+from .types import Site
+
+
+def implied_poses(site: Site, match: SiteMatch) -> list[SE2]:
+    """``T_G_Lc`` (eq. 8) that each candidate of ``match`` implies: ``pose_k @ T_Lc_I_k^-1`` with
+    the query keypoint that retrieved it (``match.sources[k]``: each branch orientation and turn
+    is its own keypoint)."""
+    return [
+        georeference(cand.pose, site.T_ref_S @ match.keypoints[source].pose)
+        for cand, source in zip(match.candidates, match.sources, strict=True)
+    ]
+
+
+ROUGH_STRIDE = 4
+"""The rough fit reads every 4th point of each class (one per ≈ 4 m of centreline or wall): it only
+chooses which candidates to register."""
+
+FIT_STRIDE = 2
+"""A candidate's registration reads every 2nd point of each class (one per ≈ 2 m): the fit is a
+share, which half the points estimate about as well, at half the time of the tracking's
+registration."""
+
+
+def _every(scan: ScanPoints, stride: int) -> ScanPoints:
+    """Every ``stride``-th point of each class of ``scan``."""
+    return ScanPoints(road=scan.road[::stride], building=scan.building[::stride])
+
+
+def rough_fits(scan: ScanPoints, geometry: MapGeometry, poses: list[SE2], gate_m: float) -> np.ndarray:
+    """(P,) float64: for each pose ``T_G_Lc`` of ``poses``, the share of ``scan``'s points (every
+    :data:`ROUGH_STRIDE`-th of each class) within ``gate_m`` of the map's lines of their class at
+    that pose as it is (no alignment); it chooses the candidates worth registering. One
+    nearest-neighbour query per class over the points of every pose at once."""
+    few = _every(scan, ROUGH_STRIDE)
+    total = len(few.road) + len(few.building)
+    near = np.zeros(len(poses))
+    if total == 0 or not poses:
+        return near
+    for pts, lines in ((few.road, geometry.roads), (few.building, geometry.buildings)):
+        if len(pts) and len(lines):
+            moved = np.concatenate([T.apply(pts) for T in poses])
+            dist, _ = lines.tree.query(moved, distance_upper_bound=gate_m)
+            near += np.isfinite(dist).reshape(len(poses), len(pts)).sum(axis=1)
+    return near / total
+
+
+def candidate_fits(
+    site: Site,
+    match: SiteMatch,
+    scan: ScanPoints,
+    geometry: MapGeometry,
+    cfg: RegisterConfig,
+    registrations: int,
+) -> list[float | None]:
+    """The fit of each candidate of ``match``, in its order: for the ``registrations`` candidates
+    of best :func:`rough_fits` (gate ``cfg.max_distance_m``; the descriptor's order on ties), the
+    share of ``scan``'s points within ``cfg.inlier_m`` of the map after a registration from the
+    implied pose (every :data:`FIT_STRIDE`-th point), in [0, 1]; ``None`` for the others (not
+    tried)."""
+    poses = implied_poses(site, match)
+    rough = rough_fits(scan, geometry, poses, cfg.max_distance_m)
+    tried = sorted(range(len(poses)), key=lambda i: (-rough[i], i))[:registrations]
+    fits: list[float | None] = [None] * len(poses)
+    half = _every(scan, FIT_STRIDE)
+    for i in tried:
+        fits[i] = register(half, geometry, poses[i], cfg).inlier_share
+    return fits
+
+
+def fit_order(fits: list[float | None]) -> list[int]:
+    """Candidate positions, best fit first, the untried ones (``None``) after every tried one;
+    the descriptor's order (position) breaks ties and orders the untried."""
+    return sorted(range(len(fits)), key=lambda i: (fits[i] is None, -(fits[i] or 0.0), i))
+
+
+def geometric_decision(cands: tuple[Candidate, ...], threshold: int, cfg: MatchConfig) -> bool:
+    """Whether the best of ``cands`` (re-ranked, best fit first) is accepted: distance at most
+    ``threshold`` (the method's tau), fit at least ``cfg.verify_min_share``, and at least
+    ``cfg.verify_margin`` above the best fit of another intersection among the candidates (0 when
+    none was tried). False without candidates or when the best was not tried."""
+    if not cands or cands[0].fit is None:
+        return False
+    best = cands[0]
+    rival = max((c.fit for c in cands[1:] if c.node_id != best.node_id and c.fit is not None), default=0.0)
+    return (
+        best.distance <= threshold
+        and best.fit >= cfg.verify_min_share
+        and best.fit - rival >= cfg.verify_margin
+    )
+
+
+@dataclass(frozen=True)
+class GeometricVerifier:
+    """Re-ranks and decides one query's candidates against the map (module docstring).
+
+    ``threshold``: the descriptor method's decision threshold
+    (:func:`~interkey.methods.decision_threshold`)."""
+
+    geometry: MapGeometry
+    register_cfg: RegisterConfig
+    match_cfg: MatchConfig
+    threshold: int
+
+    def __call__(self, site: Site, match: SiteMatch, scan: ScanPoints | None) -> SiteMatch:
+        """``match`` re-ranked by fit (each candidate with its :attr:`~interkey.match.Candidate.fit`)
+        and cut to ``match.top_n``, ranks renumbered, the keypoint that retrieved the new best its
+        keypoint, and the geometric decision; without points or candidates only cut to
+        ``match.top_n``."""
+        top_n = self.match_cfg.top_n
+        if scan is None or not match.candidates:
+            return _cut(match, top_n)
+        registrations = self.match_cfg.verify_registrations
+        fits = candidate_fits(site, match, scan, self.geometry, self.register_cfg, registrations)
+        order = fit_order(fits)[:top_n]
+        cands = tuple(
+            dataclasses.replace(match.candidates[i], rank=rank, fit=fits[i])
+            for rank, i in enumerate(order, start=1)
+        )
+        sources = tuple(match.sources[i] for i in order)
+        return dataclasses.replace(
+            match,
+            keypoint=match.keypoints[sources[0]],
+            candidates=cands,
+            sources=sources,
+            accepted=geometric_decision(cands, self.threshold, self.match_cfg),
+        )
+
+
+def _cut(match: SiteMatch, top_n: int) -> SiteMatch:
+    """``match`` with its first ``top_n`` candidates (itself when it has no more)."""
+    if len(match.candidates) <= top_n:
+        return match
+    return dataclasses.replace(match, candidates=match.candidates[:top_n], sources=match.sources[:top_n])
+
+
+def verifier_for(
+    method: DescriptorMethod | str, geometry: MapGeometry | None, cfg: Config
+) -> GeometricVerifier | None:
+    """The verifier of ``method``'s candidates (its own decision threshold), or ``None`` when
+    ``match.verify_geometry`` is off or no map geometry is at hand."""
+    if not cfg.match.verify_geometry or geometry is None:
+        return None
+    return GeometricVerifier(
+        geometry=geometry,
+        register_cfg=cfg.register,
+        match_cfg=cfg.match,
+        threshold=decision_threshold(method, cfg.match),
+    )

@@ -1,0 +1,187 @@
+"""Geometric verification (interkey.verify_geometry): a query's candidates re-ranked by how well the
+window's points fit the map at the pose each implies, on synthetic maps with known answers: a
+look-alike crossing that the descriptor ranks first loses to the true one, and a repeated block
+(two crossings the points fit equally well) is refused."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from interkey.config import MatchConfig, RegisterConfig
+from interkey.geo import SE2
+from interkey.match import Candidate, SiteMatch
+from interkey.track.register import LineSamples, MapGeometry, ScanPoints
+from interkey.types import Keypoint, Site
+from interkey.verify_geometry import GeometricVerifier, fit_order, geometric_decision
+
+REG = RegisterConfig()
+MATCH = MatchConfig()
+TRUE_T_G_LC = SE2(-10.0, 0.0, 0.0)
+"""The vehicle 10 m before crossing A (at the origin of G), heading +x."""
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    c = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    return [(c[i], c[(i + 1) % 4]) for i in range(4)]
+
+
+def _samples(segs: list) -> LineSamples:
+    a = np.array([s[0] for s in segs], dtype=float).reshape(-1, 2)
+    b = np.array([s[1] for s in segs], dtype=float).reshape(-1, 2)
+    return LineSamples.from_segments(a, b, REG.map_step_m)
+
+
+def _crossing_blocks(cx: float, layout: str) -> list:
+    """Building outlines around a crossing at (cx, 0): ``"a"`` three blocks, ``"b"`` other blocks
+    (a crossing of the same shape whose houses stand elsewhere)."""
+    if layout == "a":
+        boxes = [(8, 8, 30, 25), (-40, 10, -12, 22), (-25, -30, 5, -9)]
+    else:
+        boxes = [(12, -35, 35, -10), (-30, 15, -8, 38)]
+    return [seg for x0, y0, x1, y1 in boxes for seg in _box(cx + x0, y0, cx + x1, y1)]
+
+
+def _map(second_layout: str) -> MapGeometry:
+    """Two plus-shaped crossings 300 m apart on one street along x: A at the origin with layout
+    ``"a"``, B at (300, 0) with ``second_layout``."""
+    roads = [((-200.0, 0.0), (500.0, 0.0)), ((0.0, -200.0), (0.0, 200.0)), ((300.0, -200.0), (300.0, 200.0))]
+    buildings = _crossing_blocks(0.0, "a") + _crossing_blocks(300.0, second_layout)
+    return MapGeometry(roads=_samples(roads), buildings=_samples(buildings))
+
+
+def _window_at_a(geometry: MapGeometry) -> ScanPoints:
+    """What the window sees from the true pose: the map's samples within 40 m of the vehicle, in
+    L_c, one per metre, with 5 cm of noise."""
+    rng = np.random.default_rng(3)
+
+    def near(lines: LineSamples) -> np.ndarray:
+        xy = lines.xy[np.hypot(*(lines.xy - TRUE_T_G_LC.xy).T) <= 40.0][::2]
+        return TRUE_T_G_LC.inverse().apply(xy) + rng.normal(0.0, 0.05, xy.shape)
+
+    return ScanPoints(road=near(geometry.roads), building=near(geometry.buildings))
+
+
+# The query: one LiDAR site in L_c (T_ref_S identity) with two keypoints at the crossing 10 m
+# ahead, in two branch orientations; the imprints are not read by the verification.
+SITE = Site(
+    road=np.zeros((4, 4), bool),
+    building=np.zeros((4, 4), bool),
+    resolution=1.0,
+    position=np.array([10.0, 0.0]),
+    T_ref_S=SE2.identity(),
+    modality="lidar",
+)
+KEYPOINTS = (
+    Keypoint(bits=np.zeros(36, np.uint8), pose=SE2(10.0, 0.0, 0.0)),
+    Keypoint(bits=np.zeros(36, np.uint8), pose=SE2(10.0, 0.0, math.pi / 2)),
+)
+
+
+def _candidate(rank: int, node: int, distance: int, pose: SE2) -> Candidate:
+    return Candidate(rank=rank, index=node, node_id=node, distance=distance, xy=pose.xy.copy(), pose=pose)
+
+
+def _query(b_distance: int = 20, a_distance: int = 30) -> SiteMatch:
+    """The descriptor's ranking: look-alike B first (retrieved by keypoint 0), the true crossing A
+    second (retrieved by keypoint 1, whose orientation is a quarter turn on; its map pose is 1 m
+    and 2 degrees off, which the registration absorbs)."""
+    a_pose = SE2(0.8, -0.6, math.pi / 2 + math.radians(2.0))
+    b_pose = SE2(300.0, 0.0, 0.0)
+    return SiteMatch(
+        keypoint=KEYPOINTS[0],
+        keypoints=KEYPOINTS,
+        candidates=(_candidate(1, 2, b_distance, b_pose), _candidate(2, 1, a_distance, a_pose)),
+        accepted=True,
+        sources=(0, 1),
+    )
+
+
+def _verifier(geometry: MapGeometry, threshold: int = 50) -> GeometricVerifier:
+    return GeometricVerifier(geometry=geometry, register_cfg=REG, match_cfg=MATCH, threshold=threshold)
+
+
+def test_the_true_crossing_overtakes_a_look_alike_and_is_accepted() -> None:
+    geometry = _map("b")
+    out = _verifier(geometry)(SITE, _query(), _window_at_a(geometry))
+    assert [c.node_id for c in out.candidates] == [1, 2]
+    assert [c.rank for c in out.candidates] == [1, 2]
+    assert out.sources == (1, 0)
+    assert out.keypoint is KEYPOINTS[1]  # the keypoint that retrieved the new best
+    a, b = out.candidates
+    assert a.fit > 0.9 > 0.6 > b.fit  # B: its roads fit, its houses do not
+    assert out.accepted
+
+
+def test_a_repeated_block_that_fits_as_well_is_refused() -> None:
+    geometry = _map("a")  # B's houses stand as A's do: the points fit both crossings
+    out = _verifier(geometry)(SITE, _query(), _window_at_a(geometry))
+    assert min(c.fit for c in out.candidates) > 0.9
+    assert not out.accepted
+
+
+def test_the_descriptor_threshold_still_applies_to_the_new_best() -> None:
+    geometry = _map("b")
+    out = _verifier(geometry, threshold=25)(SITE, _query(), _window_at_a(geometry))
+    assert out.candidates[0].node_id == 1 and not out.accepted  # 30 bits > 25
+
+
+def test_without_points_or_candidates_the_match_is_unchanged() -> None:
+    geometry = _map("b")
+    match = _query()
+    assert _verifier(geometry)(SITE, match, None) is match
+    empty = SiteMatch(reason="no map keypoint in range")
+    assert _verifier(geometry)(SITE, empty, _window_at_a(geometry)) is empty
+
+
+def test_fit_order_puts_the_best_fit_first_and_the_untried_last_in_the_descriptor_order() -> None:
+    assert fit_order([0.2, 0.9, None, 0.9, None, 0.5]) == [1, 3, 5, 0, 2, 4]
+    assert fit_order([]) == []
+
+
+def test_only_the_candidates_nearest_the_map_are_registered_and_the_pool_is_cut_to_top_n() -> None:
+    geometry = _map("b")
+    far = [_candidate(3 + k, 10 + k, 25, SE2(1000.0 + 50 * k, 400.0, 0.0)) for k in range(12)]
+    q = _query()
+    match = SiteMatch(
+        keypoint=q.keypoint,
+        keypoints=q.keypoints,
+        candidates=(*far, *q.candidates),
+        sources=(0,) * 12 + (0, 1),
+    )
+    verifier = GeometricVerifier(
+        geometry=geometry,
+        register_cfg=REG,
+        match_cfg=MatchConfig(verify_registrations=2, top_n=5),
+        threshold=50,
+    )
+    out = verifier(SITE, match, _window_at_a(geometry))
+    assert len(out.candidates) == 5 and len(out.sources) == 5
+    assert [c.node_id for c in out.candidates[:2]] == [1, 2]  # A and B lie on the map, the rest in a field
+    assert all(c.fit is None for c in out.candidates[2:])
+    assert [c.node_id for c in out.candidates[2:]] == [10, 11, 12]  # untried: the descriptor's order
+    assert out.accepted
+
+
+@pytest.mark.parametrize(
+    ("fits", "nodes", "expected"),
+    [
+        ((0.9, 0.6), (1, 2), True),  # margin 0.3 >= 0.2
+        ((0.9, 0.75), (1, 2), False),  # margin 0.15 < 0.2
+        ((0.9, 0.89), (1, 1), True),  # the same intersection in another orientation is no rival
+        ((0.45, 0.0), (1, 2), False),  # below verify_min_share 0.5
+        ((0.55,), (1,), True),  # no rival at all
+        ((0.9, None), (1, 2), True),  # an untried candidate is no rival
+        ((None, 0.9), (1, 2), False),  # the best was not tried
+    ],
+)
+def test_geometric_decision(fits: tuple, nodes: tuple[int, ...], expected: bool) -> None:
+    cands = tuple(
+        dataclasses.replace(_candidate(k + 1, n, 40, SE2(0.0, 0.0, 0.0)), fit=f)
+        for k, (n, f) in enumerate(zip(nodes, fits, strict=True))
+    )
+    assert geometric_decision(cands, 50, MATCH) is expected
+    assert not geometric_decision((), 50, MATCH)
