@@ -40,6 +40,7 @@ from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
 from interkey.match import Matcher, SiteMatch, yaw_turns
 from interkey.osm.read import read_map
+from interkey.pipeline import wants_map_geometry
 from interkey.sim.town import write_town
 from interkey.track.register import MapGeometry, ScanPoints, register
 from interkey.types import Scan
@@ -104,8 +105,7 @@ def main() -> None:
     keyframes = select_keyframes(sim.odometry, cfg.keyframes)
     seq = _Recorded(sim, keyframes)
     cache = KeyframeCache(seq, cfg)
-    wanted = cfg.register.enabled or cfg.match.verify_geometry
-    geometry = MapGeometry.build(data, cfg.register) if wanted else None
+    geometry = MapGeometry.build(data, cfg.register) if wants_map_geometry(cfg) else None
     verifier = verifier_for(method, geometry, cfg)
     # With geometric verification the query retrieves its pool, and the verifier keeps the top-10.
     pool = max(cfg.match.top_n, cfg.match.verify_pool) if verifier is not None else cfg.match.top_n

@@ -297,12 +297,19 @@ def tracking_for(
     return Tracking(geometry=geometry, scans=scans, cfg=cfg)
 
 
+def wants_map_geometry(cfg: Config) -> bool:
+    """Whether a run of ``cfg`` reads the map's geometry: the tracking (``register.enabled``), the
+    geometric verification (``match.verify_geometry``) or the sequential verification
+    (``localize.verification: sequence``) is on."""
+    return cfg.register.enabled or cfg.match.verify_geometry or cfg.localize.verification == "sequence"
+
+
 def map_geometry(data: MapData | None, db: Database, cfg: Config) -> MapGeometry | None:
     """The map of the tracking (``register.enabled``), the geometric verification
     (``match.verify_geometry``) and the sequential verification (``localize.verification:
     sequence``): ``data``, else the map the database was built from when that file is still there;
     ``None`` when no such feature is on, and (with a warning) when neither map is at hand."""
-    if not (cfg.register.enabled or cfg.match.verify_geometry or cfg.localize.verification == "sequence"):
+    if not wants_map_geometry(cfg):
         return None
     if data is None:
         source = Path(db.source) if db.source else None

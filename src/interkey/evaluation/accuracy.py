@@ -42,7 +42,15 @@ from ..match import Matcher
 from ..methods import LOCALIZERS, METHODS, decision_threshold, descriptor_bits
 from ..osm.graph import drivable_graph, intersection_nodes
 from ..osm.read import read_map
-from ..pipeline import QuerySite, RunResult, detect_queries, localize_frames, match_queries, tracking_for
+from ..pipeline import (
+    QuerySite,
+    RunResult,
+    detect_queries,
+    localize_frames,
+    match_queries,
+    tracking_for,
+    wants_map_geometry,
+)
 from ..progress import ProgressFn
 from ..track.register import MapGeometry
 from ..types import MapData, Scan, ScanSequence
@@ -188,8 +196,8 @@ def evaluate_sites(
     (``extra``: figures of the sequence written beside every method's, e.g. :func:`map_floor`)."""
     gt = ground_truth_in(seq, bundle.projection)
     out: dict[str, MethodRun] = {}
-    wanted = cfg.register.enabled or cfg.match.verify_geometry or cfg.localize.verification == "sequence"
-    geometry = MapGeometry.build(bundle.data, cfg.register) if wanted and bundle.data else None
+    wanted = wants_map_geometry(cfg) and bundle.data is not None
+    geometry = MapGeometry.build(bundle.data, cfg.register) if wanted else None
     tracking = tracking_for(sites, geometry, cfg.register)
     junctions = geometry.junctions if geometry is not None else None
     for name, db in bundle.databases.items():
