@@ -40,9 +40,9 @@ from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
 from interkey.match import Matcher, SiteMatch, yaw_turns
 from interkey.osm.read import read_map
-from interkey.pipeline import wants_map_geometry
+from interkey.pipeline import wants_map_geometry, window_points
 from interkey.sim.town import write_town
-from interkey.track.register import MapGeometry, ScanPoints, register
+from interkey.track.register import MapGeometry, register
 from interkey.types import Scan
 from interkey.verify_geometry import verifier_for
 
@@ -108,7 +108,7 @@ def main() -> None:
     geometry = MapGeometry.build(data, cfg.register) if wants_map_geometry(cfg) else None
     verifier = verifier_for(method, geometry, cfg)
     # With geometric verification the query retrieves its pool, and the verifier keeps the top-10.
-    pool = max(cfg.match.top_n, cfg.match.verify_pool) if verifier is not None else cfg.match.top_n
+    pool = verifier.pool if verifier is not None else cfg.match.top_n
     gt = ground_truth_in(sim, db.projection)
     stages: dict[str, list[float]] = {
         k: [] for k in ("accumulate", "imprint", "detect", "describe", "query", "verify", "register")
@@ -134,14 +134,12 @@ def main() -> None:
                         candidates=tuple(cands),
                         sources=tuple(int(w) for w in which),
                     )
-                    pts = ScanPoints.from_imprints(
-                        imprints.skeleton, imprints.building, imprints.resolution, cfg.register
-                    )
+                    pts = window_points(imprints, cfg)
                     _timed(lambda s=site, m=match, p=pts: verifier(s, m, p), stages["verify"])
         if geometry is not None and cfg.register.enabled:
 
             def registered(i=imprints, c=win.centre) -> object:
-                pts = ScanPoints.from_imprints(i.skeleton, i.building, i.resolution, cfg.register)
+                pts = window_points(i, cfg)
                 return register(pts, geometry, SE2(*gt[c]), cfg.register)
 
             _timed(registered, stages["register"])

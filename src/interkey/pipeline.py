@@ -33,7 +33,7 @@ from .errors import InterkeyError, SequenceError
 from .geo import SE2
 from .lidar.accumulate import KeyframeCache, accumulate
 from .lidar.detect import detect, site_from
-from .lidar.imprint import make_imprints
+from .lidar.imprint import LidarImprints, make_imprints
 from .lidar.keyframes import Window, sequence_keyframes, windows
 from .localize import Fix, consistent_fixes, georeference, track
 from .match import Candidate, Matcher, SiteMatch
@@ -117,6 +117,12 @@ class RunResult:
 # ---------------------------------------------------------------------------------------------
 
 
+def window_points(imprints: LidarImprints, cfg: Config) -> ScanPoints:
+    """The window's centreline and building points (frame L_c, thinned by ``register``) that the
+    registration and the geometric verification align with the map."""
+    return ScanPoints.from_imprints(imprints.skeleton, imprints.building, imprints.resolution, cfg.register)
+
+
 def detect_queries(
     seq: ScanSequence,
     cfg: Config,
@@ -148,9 +154,7 @@ def detect_queries(
         reason = None if site is not None else "no intersection detected"
         scan = None
         if cfg.register.enabled or cfg.match.verify_geometry:
-            scan = ScanPoints.from_imprints(
-                imprints.skeleton, imprints.building, imprints.resolution, cfg.register
-            )
+            scan = window_points(imprints, cfg)
         out.append(QuerySite(index=i, window=win, site=site, reason=reason, scan=scan))
         if progress is not None:
             progress(i + 1, len(wins))
@@ -195,9 +199,7 @@ def _site_matcher(
     if verifier is None:
         plain = matcher.site_matcher(cfg, prior_xy=prior_xy)
         return lambda site, _scan: plain(site)
-    pooled = matcher.site_matcher(
-        dataclasses.replace(cfg, top_n=max(cfg.top_n, cfg.verify_pool)), prior_xy=prior_xy
-    )
+    pooled = matcher.site_matcher(dataclasses.replace(cfg, top_n=verifier.pool), prior_xy=prior_xy)
     return lambda site, scan: verifier(site, pooled(site), scan)
 
 
@@ -383,9 +385,7 @@ def query_window(
     site = site_from(detect(imprints, cfg))
     scan = None
     if verifier is not None:
-        scan = ScanPoints.from_imprints(
-            imprints.skeleton, imprints.building, imprints.resolution, cfg.register
-        )
+        scan = window_points(imprints, cfg)
     qs = QuerySite(
         index=window.index,
         window=window,

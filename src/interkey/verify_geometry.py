@@ -138,6 +138,11 @@ class GeometricVerifier:
     match_cfg: MatchConfig
     threshold: int
 
+    @property
+    def pool(self) -> int:
+        """Candidates the query retrieves for the verifier: ``verify_pool``, at least ``top_n``."""
+        return max(self.match_cfg.top_n, self.match_cfg.verify_pool)
+
     def __call__(self, site: Site, match: SiteMatch, scan: ScanPoints | None) -> SiteMatch:
         """``match`` re-ranked by fit (each candidate with its :attr:`~interkey.match.Candidate.fit`)
         and cut to ``match.top_n``, ranks renumbered, the keypoint that retrieved the new best its
