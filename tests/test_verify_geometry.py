@@ -1,7 +1,8 @@
 """Geometric verification (interkey.verify_geometry): a query's candidates re-ranked by how well the
 window's points fit the map at the pose each implies, on synthetic maps with known answers: a
 look-alike crossing that the descriptor ranks first loses to the true one, and a repeated block
-(two crossings the points fit equally well) is refused."""
+(two crossings the points fit equally well) is refused unless the descriptor's own decision
+accepted its best and the fit kept it first."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from interkey.geo import SE2
 from interkey.match import Candidate, SiteMatch
 from interkey.track.register import LineSamples, MapGeometry, ScanPoints
 from interkey.types import Keypoint, Site
-from interkey.verify_geometry import GeometricVerifier, fit_order, geometric_decision
+from interkey.verify_geometry import GeometricVerifier, fit_order, geometric_decision, kept_descriptor_fix
 
 REG = RegisterConfig()
 MATCH = MatchConfig()
@@ -116,11 +117,34 @@ def test_the_true_crossing_overtakes_a_look_alike_and_is_accepted() -> None:
     assert out.accepted
 
 
-def test_a_repeated_block_that_fits_as_well_is_refused() -> None:
+def test_a_repeated_block_that_fits_as_well_is_refused_without_the_fallback() -> None:
     geometry = _map("a")  # B's houses stand as A's do: the points fit both crossings
-    out = _verifier(geometry)(SITE, _query(), _window_at_a(geometry))
+    verifier = dataclasses.replace(_verifier(geometry), match_cfg=MatchConfig(verify_fallback=False))
+    out = verifier(SITE, _query(), _window_at_a(geometry))
     assert min(c.fit for c in out.candidates) > 0.9
     assert not out.accepted
+
+
+def test_the_fallback_gives_no_fix_on_a_repeated_block_the_descriptor_refused() -> None:
+    geometry = _map("a")
+    out = _verifier(geometry)(SITE, dataclasses.replace(_query(), accepted=False), _window_at_a(geometry))
+    assert min(c.fit for c in out.candidates) > 0.9
+    assert not out.accepted
+
+
+@pytest.mark.parametrize(
+    ("accepted", "order", "expected"),
+    [
+        (True, [0, 1], True),  # the descriptor accepted its best and the fit kept it first
+        (True, [1, 0], False),  # the re-ranking put another candidate first
+        (False, [0, 1], False),  # the descriptor refused (threshold or ratio test)
+        (True, [], False),
+    ],
+)
+def test_kept_descriptor_fix(accepted: bool, order: list[int], expected: bool) -> None:
+    match = dataclasses.replace(_query(), accepted=accepted)
+    assert kept_descriptor_fix(match, order) is expected
+    assert not kept_descriptor_fix(SiteMatch(accepted=True), [])
 
 
 def test_the_descriptor_threshold_still_applies_to_the_new_best() -> None:

@@ -372,6 +372,12 @@ class MatchConfig(_Section):
         min=0.0,
         max=1.0,
     )
+    verify_fallback: bool = _f(
+        True,
+        "geometric verification: also accept the best when the descriptor's own decision (threshold and "
+        "ratio test) accepted it and the re-ranking kept it first, so that a junction whose look-alikes "
+        "fit as well (repeated blocks) is not refused a fix the descriptor alone would give",
+    )
     scan_context_search: str = _f(
         "exhaustive",
         "Scan Context's search: exhaustive (the paper: every shift of every keypoint) or ring-key "

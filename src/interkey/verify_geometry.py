@@ -17,7 +17,9 @@ on the correction). The candidates are re-ranked, the tried ones by fit, the unt
 in the descriptor's order, and the decision on the new best replaces the descriptor's ratio test
 by a geometric one (:func:`geometric_decision`): its descriptor distance within the method's
 threshold, its fit at least ``match.verify_min_share`` and at least ``match.verify_margin`` above
-the fit of every other intersection tried. Every descriptor method gets the same verification.
+the fit of every other intersection tried; with ``match.verify_fallback`` the descriptor's own
+decision also stands where the re-ranking kept its best first (:func:`kept_descriptor_fix`: on
+repeated blocks the margin would refuse it). Every descriptor method gets the same verification.
 
 Frames: candidate poses and the map geometry are in G (metres); the scan points in L_c.
 """
@@ -126,6 +128,15 @@ def geometric_decision(cands: tuple[Candidate, ...], threshold: int, cfg: MatchC
     )
 
 
+def kept_descriptor_fix(match: SiteMatch, order: list[int]) -> bool:
+    """Whether the descriptor's own decision accepted ``match`` (its threshold and ratio test) and
+    the re-ranking ``order`` (candidate positions, best fit first) kept its best first; the best
+    was then tried and fits the map best of those tried. On repeated blocks a look-alike fits as
+    well as the true junction and :func:`geometric_decision`'s margin refuses a fix the ranking
+    did not change (``match.verify_fallback``)."""
+    return bool(match.accepted and match.candidates and order and order[0] == 0)
+
+
 @dataclass(frozen=True)
 class GeometricVerifier:
     """Re-ranks and decides one query's candidates against the map (module docstring).
@@ -164,7 +175,8 @@ class GeometricVerifier:
             keypoint=match.keypoints[sources[0]],
             candidates=cands,
             sources=sources,
-            accepted=geometric_decision(cands, self.threshold, self.match_cfg),
+            accepted=geometric_decision(cands, self.threshold, self.match_cfg)
+            or (self.match_cfg.verify_fallback and kept_descriptor_fix(match, order)),
         )
 
 

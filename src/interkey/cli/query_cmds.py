@@ -133,6 +133,8 @@ def query(
 
 
 def _print_result(result: WindowQuery, database: Database, threshold: int, match_cfg: MatchConfig) -> None:
+    from ..verify_geometry import geometric_decision
+
     rec = result.record
     frame = f"L_{rec.centre}"
     if rec.detected is None:
@@ -168,7 +170,8 @@ def _print_result(result: WindowQuery, database: Database, threshold: int, match
     if within and not rec.accepted:
         why += (
             f", but the fit is below match.verify_min_share {match_cfg.verify_min_share} or not "
-            f"match.verify_margin {match_cfg.verify_margin} above another intersection's"
+            f"match.verify_margin {match_cfg.verify_margin} above another intersection's, and the "
+            "descriptor's own decision refused it or the fit re-ranked it"
             if fits
             else ", but not distinctive (match.ratio)"
         )
@@ -176,6 +179,8 @@ def _print_result(result: WindowQuery, database: Database, threshold: int, match
         why += (
             f", fit {best.fit:.2f} of the points" if best.fit is not None else ", not tried against the map"
         )
+        if not geometric_decision(rec.candidates, threshold, match_cfg):
+            why += "; the descriptor's own decision, kept first by the fit (match.verify_fallback)"
     typer.echo(f"accepted: {verdict} ({why})")
     if rec.T_G_Lc is not None:
         T = rec.T_G_Lc
