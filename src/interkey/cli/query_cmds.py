@@ -170,8 +170,12 @@ def _print_result(result: WindowQuery, database: Database, threshold: int, match
     if within and not rec.accepted:
         why += (
             f", but the fit is below match.verify_min_share {match_cfg.verify_min_share} or not "
-            f"match.verify_margin {match_cfg.verify_margin} above another intersection's, and the "
-            "descriptor's own decision refused it or the fit re-ranked it"
+            f"match.verify_margin {match_cfg.verify_margin} above another intersection's"
+            + (
+                ", and the descriptor's own decision refused it or the fit re-ranked it"
+                if match_cfg.verify_fallback
+                else ""
+            )
             if fits
             else ", but not distinctive (match.ratio)"
         )
