@@ -113,7 +113,7 @@ def _run(
         return out
     from dask.distributed import Client, as_completed
 
-    from .cluster import local_cluster
+    from .cluster import local_cluster, quiet_close
 
     cluster = local_cluster(workers) if scheduler is None else None
     try:
@@ -124,6 +124,8 @@ def _run(
                 out.append(fut.result())
                 if progress is not None:
                     progress(done, len(keys))
+            if cluster is not None:
+                quiet_close(client)
             return out
     finally:
         if cluster is not None:

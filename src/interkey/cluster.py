@@ -13,6 +13,12 @@ CPU per tile 1.7x that of the same tile in one process):
 
 The thread limits of the Nanny's environment (OpenMP, MKL, OpenBLAS: one thread each) are kept.
 A cluster given by address (``--scheduler``) has the environment its owner gave it.
+
+Closing a local cluster, a worker whose heartbeat is in flight when the scheduler goes logs
+"Failed to communicate with scheduler during heartbeat" and a 30-line traceback
+(dask/distributed#7105): nothing is wrong, every result is in, but the user reads a crash at the
+end of a 20-minute benchmark. :func:`quiet_close` mutes that one message on the workers of a
+cluster the project owns, once its results are in and it is about to close.
 """
 
 from __future__ import annotations
@@ -50,4 +56,29 @@ def local_cluster(n_workers: int, **options: Any) -> Any:
         return LocalCluster(**kwargs)
 
 
-__all__ = ["WORKER_ENVIRON", "local_cluster"]
+HEARTBEAT_AT_CLOSE = "Failed to communicate with scheduler during heartbeat"
+"""The start of the message a worker logs when its heartbeat meets a closed scheduler."""
+
+
+class ClosingHeartbeat(logging.Filter):
+    """Drops the records of :data:`HEARTBEAT_AT_CLOSE`; every other record passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith(HEARTBEAT_AT_CLOSE)
+
+
+def mute_closing_heartbeat() -> None:
+    """Install :class:`ClosingHeartbeat` on this process's ``distributed.worker`` logger (once)."""
+    logger = logging.getLogger("distributed.worker")
+    if not any(isinstance(f, ClosingHeartbeat) for f in logger.filters):
+        logger.addFilter(ClosingHeartbeat())
+
+
+def quiet_close(client: Any) -> None:
+    """Mute :data:`HEARTBEAT_AT_CLOSE` on every worker of ``client``'s cluster; call it only when
+    the results are in and the cluster is the project's own (a user's scheduler keeps its logs).
+    A worker that fails to run it is left as it is (``on_error="ignore"``: closing anyway)."""
+    client.run(mute_closing_heartbeat, on_error="ignore")
+
+
+__all__ = ["HEARTBEAT_AT_CLOSE", "WORKER_ENVIRON", "ClosingHeartbeat", "local_cluster", "quiet_close"]

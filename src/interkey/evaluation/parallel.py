@@ -42,7 +42,7 @@ def map_jobs(
         return out
     from dask.distributed import Client, as_completed
 
-    from ..cluster import local_cluster
+    from ..cluster import local_cluster, quiet_close
 
     # memory_limit 0: the operating system's limit, not a guess per worker
     cluster = local_cluster(min(workers, len(jobs)), memory_limit=0)
@@ -58,6 +58,7 @@ def map_jobs(
                 results[index[fut.key]] = fut.result()
                 if progress is not None:
                     progress(done, len(jobs))
+            quiet_close(client)
             return results
     finally:
         cluster.close()
