@@ -17,7 +17,13 @@ from interkey.geo import SE2
 from interkey.match import Candidate, SiteMatch
 from interkey.track.register import LineSamples, MapGeometry, ScanPoints
 from interkey.types import Keypoint, Site
-from interkey.verify_geometry import GeometricVerifier, fit_order, geometric_decision, kept_descriptor_fix
+from interkey.verify_geometry import (
+    GeometricVerifier,
+    fit_order,
+    geometric_decision,
+    kept_descriptor_fix,
+    rough_fits,
+)
 
 REG = RegisterConfig()
 MATCH = MatchConfig()
@@ -164,6 +170,25 @@ def test_without_points_or_candidates_the_match_is_unchanged() -> None:
 def test_fit_order_puts_the_best_fit_first_and_the_untried_last_in_the_descriptor_order() -> None:
     assert fit_order([0.2, 0.9, None, 0.9, None, 0.5]) == [1, 3, 5, 0, 2, 4]
     assert fit_order([]) == []
+
+
+def test_the_rough_fit_is_the_share_of_points_within_the_gate_at_each_pose() -> None:
+    """At the true pose every point lies on the map; at the look-alike crossing B its roads do
+    but its houses stand elsewhere; in a field nothing does; shifted 1.5 m across both streets
+    every point is still within the 3 m gate, so it counts in full (the rough fit only picks
+    whom to register: the registration tells the metre). An empty window fits nothing."""
+    geometry = _map("b")
+    scan = _window_at_a(geometry)
+    at_b = SE2(TRUE_T_G_LC.x + 300.0, TRUE_T_G_LC.y, TRUE_T_G_LC.yaw)
+    shifted = SE2(TRUE_T_G_LC.x + 1.5, TRUE_T_G_LC.y + 1.5, TRUE_T_G_LC.yaw)
+    field = SE2(1000.0, 400.0, 0.0)
+    poses = [TRUE_T_G_LC, at_b, shifted, field]
+    true, b, off, nowhere = rough_fits(scan, geometry, poses, REG.max_distance_m)
+    roads = len(scan.road[::4]) / (len(scan.road[::4]) + len(scan.building[::4]))
+    assert true == 1.0 and off == 1.0 and nowhere == 0.0
+    assert roads - 0.05 <= b < 0.9  # B's roads, a few of A's houses near B's streets by chance
+    empty = ScanPoints(road=np.zeros((0, 2)), building=np.zeros((0, 2)))
+    assert rough_fits(empty, geometry, [TRUE_T_G_LC], REG.max_distance_m).tolist() == [0.0]
 
 
 def test_only_the_candidates_nearest_the_map_are_registered_and_the_pool_is_cut_to_top_n() -> None:
