@@ -66,6 +66,7 @@ ADDITIONS = (
     ("registration between intersections", {"register": {"enabled": False}}),
     ("drive-preset database", {"roads": {"preset": "paper"}}),
     ("road within 20 m", {"describe": {"road_reach_m": None}}),
+    ("branches run outward", {"describe": {"branch_max_angle_deg": None}}),
 )
 """Each addition to the paper and the setting that restores the paper's behaviour."""
 

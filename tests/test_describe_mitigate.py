@@ -10,8 +10,9 @@ import pytest
 
 from interkey.config import DescribeConfig
 from interkey.describe import REASON_EMPTY, REASON_FEW_BRANCHES, describe, mitigate_site
-from interkey.describe.mitigate import cast_rays, refine_point, road_within
+from interkey.describe.mitigate import cast_rays, refine_point, road_within, runs_outward
 from interkey.geo import metric_to_pixel, pixel_centres_to_metric
+from interkey.types import Site
 from synthetic import SMALL_IMAGE, _polyline, small_describe_config, synthetic_site
 
 SMALL = small_describe_config()
@@ -174,3 +175,43 @@ def test_road_within_keeps_the_road_up_to_the_reach_from_the_refined_point() -> 
     assert d_near.max() <= 20.0 and len(d_near) == int((d_plain <= 20.0).sum())
     assert d_plain.max() > 40.0  # the paper's imprint runs to the image edge
     np.testing.assert_array_equal(road_within(plain.road, plain.refined, res, 1000.0), plain.road)
+
+
+def _dual_carriageway_site(position: tuple[float, float], gap_m: float) -> Site:
+    """A cross street (x = 0) over a dual road: carriageways y = 0 (crossing A at the origin) and
+    y = -gap_m (crossing B), the preprocessed point at ``position`` (a LiDAR detection a few
+    metres off A, towards B)."""
+    site = synthetic_site(_deg(0), buildings=None, modality="lidar", position_m=position)
+    road = np.zeros(site.road.shape, np.uint8)
+    for line in ([[-40.0, 0.0], [40.0, 0.0]], [[-40.0, -gap_m], [40.0, -gap_m]], [[0.0, -40.0], [0.0, 40.0]]):
+        _polyline(road, np.array(line), site.size, site.resolution, closed=False)
+    return dataclasses.replace(site, road=road.astype(bool))
+
+
+def test_a_carriageway_passing_by_is_no_branch_and_does_not_pull_the_point() -> None:
+    """From 3 m off A the other carriageway passes 9.5 m away, inside R^i = 10 m: the circle cuts
+    it into two pieces that start on it 72 degrees off the radial. With the outward test they are
+    no branches and the point is refined to A; the paper's branches take them and the point
+    moves half-way to B."""
+    site = _dual_carriageway_site((0.0, -3.0), 12.5)
+    ours = mitigate_site(site, DescribeConfig())
+    assert ours.ok and len(ours.branches) == 4  # A's east, west and north; the cross street past B
+    assert np.linalg.norm(ours.refined) < 0.5
+    paper = mitigate_site(site, DescribeConfig(branch_max_angle_deg=None))
+    assert len(paper.branches) == 6
+    assert paper.refined[1] < -4.0
+
+
+@pytest.mark.parametrize(
+    ("start", "centroid", "expected"),
+    [
+        ((10.0, 0.0), (20.0, 0.0), True),  # straight out
+        ((10.0, 0.0), (18.0, 13.0), True),  # 58 degrees off the radial
+        ((10.0, 0.0), (15.0, 10.0), False),  # 63 degrees
+        ((0.0, -10.0), (10.0, -10.0), False),  # side-on: across the radial
+        ((10.0, 0.0), (5.0, 0.0), False),  # back towards the point
+        ((10.0, 0.0), (10.0, 0.0), True),  # no direction
+    ],
+)
+def test_runs_outward(start, centroid, expected) -> None:
+    assert runs_outward(np.array(start), np.array(centroid), np.zeros(2), 60.0) is expected

@@ -241,3 +241,32 @@ def test_refine_junction_undoes_the_thinning_kink_of_a_t():
     refined = refine_junction(im.skeleton, junction[0], CFG)
     # ... and the branch lines put it back.
     assert refined is not None and np.linalg.norm(refined) < 0.5
+
+
+def _strip(rng: np.random.Generator, a: np.ndarray, b: np.ndarray, width: float) -> np.ndarray:
+    """Road points filling a strip of ``width`` metres from ``a`` to ``b`` (metres, L_c)."""
+    d = b - a
+    length = float(np.hypot(*d))
+    u, n = d / length, np.array([-d[1], d[0]]) / length
+    k = int(length * width * 25.0)
+    return a + rng.uniform(0.0, length, k)[:, None] * u + rng.uniform(-width / 2, width / 2, k)[:, None] * n
+
+
+def test_a_dual_carriageway_gives_the_crossing_nearest_not_the_middle_of_both() -> None:
+    """A cross street over a dual road whose carriageways lie 14 m apart: OSM has two junction
+    nodes, A (20, 0) and B (20, -14). The vehicle at the origin sees A nearest; the detection is A,
+    not half-way to B: the corners of both crossings are not averaged, and B's crossing, inside
+    the refinement's annulus, is cut out of it (its carriageway would pull the point 4.6 m)."""
+    rng = np.random.default_rng(11)
+    road = np.concatenate(
+        [
+            _strip(rng, np.array([-45.0, 0.0]), np.array([70.0, 0.0]), 7.0),
+            _strip(rng, np.array([-45.0, -14.0]), np.array([70.0, -14.0]), 7.0),
+            _strip(rng, np.array([20.0, -60.0]), np.array([20.0, 50.0]), 7.0),
+        ]
+    )
+    none = np.zeros((0, 2), np.float32)
+    cloud = Cloud(road=road.astype(np.float32), building=none, centre=0, keyframe_xy=np.zeros((1, 2)))
+    det = detect(make_imprints(cloud, CFG), CFG)
+    assert det.position is not None
+    assert np.linalg.norm(det.position - [20.0, 0.0]) < 2.0

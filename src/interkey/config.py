@@ -197,6 +197,14 @@ class DescribeConfig(_Section):
         min=0.0,
         max=100.0,
     )
+    branch_max_angle_deg: float | None = _f(
+        60.0,
+        "a branch runs away from the intersection point: its direction (start to centroid) within "
+        "this angle of the outward radial, so that a road passing by (the other carriageway of a dual "
+        "road) is no branch (null: any direction, the paper)",
+        min=0.0,
+        max=180.0,
+    )
     map_orientations: str = _f(
         "every-branch",
         "every-branch (beyond the paper): a map intersection gets one keypoint per branch orientation, "
@@ -755,7 +763,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "building_min_keyframes": 1,
         "fill_footprint": False,
     },
-    "describe": {"map_orientations": "characteristic", "road_reach_m": None},
+    "describe": {"map_orientations": "characteristic", "road_reach_m": None, "branch_max_angle_deg": None},
     "match": {
         "query_orientations": "characteristic",
         "yaw_search_deg": 0.0,

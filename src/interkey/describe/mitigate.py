@@ -13,7 +13,12 @@ Both modalities hand in a :class:`~interkey.types.Site`; this step makes them co
    with fewer long arms are skeleton spurs or staircase corners where a polyline bends: they stay,
    minus their dead-end spurs. Components shorter than ``min_branch_length_m`` are dropped. The
    road imprint is expected 1 px wide (the map draws it so, the LiDAR side skeletonises it); a
-   thicker imprint is not cut anywhere, which is harmless.
+   thicker imprint is not cut anywhere, which is harmless. Beyond the paper
+   (``branch_max_angle_deg``, default 60; null: the paper), a branch must also run away from
+   rho_I: its direction (start point to centroid) within that angle of the outward radial through
+   its start. A road that passes by and touches the inner circle side-on (the other carriageway
+   of a dual road, 13-15 m from a LiDAR detection that lies a few metres off the node) runs
+   across the radial; as a branch it pulls the refined point half-way to it.
 2. **Refined point (eq. 3).** Each branch gives a line through its start point (its pixel nearest
    the inner circle) and its centroid (the mean of its pixel centres). The refined point is the
    minimiser of the summed squared perpendicular distances to these lines over the disk A^i
@@ -132,6 +137,7 @@ def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = No
         inner_radius_m=cfg.inner_radius_m,
         outer_radius_m=cfg.outer_radius_m,
         min_length_m=cfg.min_branch_length_m,
+        max_angle_deg=cfg.branch_max_angle_deg,
     )
     if len(branches) < 2:
         return Mitigation(position, site.resolution, branches, None, None, None, REASON_FEW_BRANCHES)
@@ -158,11 +164,14 @@ def find_branches(
     inner_radius_m: float,
     outer_radius_m: float,
     min_length_m: float,
+    max_angle_deg: float | None = None,
 ) -> tuple[Branch, ...]:
     """The branches of a road imprint around ``position`` (see the module docstring).
 
     ``road`` (M, M) bool, 1 px wide; ``position`` (2,) metres, frame S. Lengths are measured as
-    pixel counts times the resolution (a diagonal line reads up to sqrt(2) short)."""
+    pixel counts times the resolution (a diagonal line reads up to sqrt(2) short).
+    ``max_angle_deg``: a branch runs within this angle of the outward radial (:func:`runs_outward`;
+    ``None``: any direction, the paper)."""
     m = road.shape[0]
     centre = metric_to_pixel(position, m, resolution)[0]  # continuous (row, col)
     half = math.ceil(outer_radius_m / resolution) + 2
@@ -208,9 +217,23 @@ def find_branches(
         first = int(np.argmin(d2[bounds[k] : bounds[k + 1]]))
         pix = np.column_stack((rr + r0, cc + c0)).astype(np.int64)
         metric = pixel_centres_to_metric(pix[:, 0], pix[:, 1], m, resolution)
-        out.append(Branch(start=metric[first].copy(), centroid=metric.mean(axis=0), pixels=pix))
+        start, centroid = metric[first].copy(), metric.mean(axis=0)
+        if max_angle_deg is not None and not runs_outward(start, centroid, position, max_angle_deg):
+            continue
+        out.append(Branch(start=start, centroid=centroid, pixels=pix))
     out.sort(key=lambda b: math.atan2(b.start[1] - position[1], b.start[0] - position[0]))
     return tuple(out)
+
+
+def runs_outward(start: np.ndarray, centroid: np.ndarray, position: np.ndarray, max_angle_deg: float) -> bool:
+    """Whether a branch runs away from ``position`` (rho_I): the direction ``start`` ->
+    ``centroid`` lies within ``max_angle_deg`` of the outward radial ``start - position``. All
+    (2,) metres, one frame. A branch whose centroid is its start (no direction) counts as
+    outward."""
+    radial = np.asarray(start, dtype=float) - np.asarray(position, dtype=float)
+    run = np.asarray(centroid, dtype=float) - np.asarray(start, dtype=float)
+    limit = math.cos(math.radians(max_angle_deg)) * float(np.linalg.norm(radial) * np.linalg.norm(run))
+    return float(radial @ run) >= limit
 
 
 def _components(mask: np.ndarray) -> tuple[np.ndarray, int]:

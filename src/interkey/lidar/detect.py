@@ -15,7 +15,8 @@ splits a wide or skewed crossing into two branch points joined by a short bridge
 own corner; the corner nearest the vehicle can lie 2-3 m off the crossing. So the detection is
 moved to the least-squares meeting point of the centreline branches a little away from it
 (:func:`refine_junction`, the argmin of eq. 3, Sec. III-C1, at a smaller scale), started from the mean of
-the candidate corners around the nearest one; the description stage refines it further.
+the candidate corners within ``refine_inner_m`` of the nearest one; the description stage refines it
+further.
 ``refine_outer_m: null`` keeps the Harris corner.
 """
 
@@ -30,7 +31,7 @@ from ..config import Config
 from ..geo import SE2, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
 from ..types import Site
 from .accumulate import Cloud
-from .imprint import LidarImprints, branch_points, make_imprints, metres_to_pixels, pixels
+from .imprint import LidarImprints, branch_points, crossing_numbers, make_imprints, metres_to_pixels, pixels
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,9 @@ class Detection:
     corner: np.ndarray | None
     position: np.ndarray | None
 
+
+_RIM_PX = 1.5
+"""A line crossing a circle has a pixel centre within sqrt(2) px outside it."""
 
 HARRIS_ROW_ALIGN = 64
 """The first row of the band :func:`harris_corners` computes is a multiple of this (see
@@ -110,6 +114,21 @@ def harris_corners(skeleton: np.ndarray, cfg: Config) -> np.ndarray:
     return np.column_stack((r, c))
 
 
+def _cut_at_branch_points(ring: np.ndarray, skeleton: np.ndarray, r0: int, c0: int) -> None:
+    """Remove from ``ring`` (a uint8 0/1 crop of ``skeleton`` whose first pixel is (``r0``,
+    ``c0``)) every branch point of the skeleton and its 8 neighbours, in place: another junction
+    in the annulus (a dual carriageway's other crossing, 13-15 m away) would join its arms into
+    one piece whose principal axis is none of this junction's branches (eq. 3's branches are cut
+    at junctions too)."""
+    rows, cols = pixels(ring)
+    at = crossing_numbers(skeleton, rows + r0, cols + c0) >= 3
+    if not at.any():
+        return
+    mark = np.zeros_like(ring)
+    mark[rows[at], cols[at]] = 1
+    ring[cv2.dilate(mark, np.ones((3, 3), np.uint8)).astype(bool)] = 0
+
+
 def refine_junction(skeleton: np.ndarray, point: np.ndarray, cfg: Config) -> np.ndarray | None:
     """Move a junction candidate to the least-squares meeting point of its branches.
 
@@ -117,8 +136,11 @@ def refine_junction(skeleton: np.ndarray, point: np.ndarray, cfg: Config) -> np.
     into the side road and meets it a few metres off the true crossing (by about a third of the
     road width). Away from the junction the centrelines are straight again, so the branches are
     taken as the 8-connected pieces of the centreline in the annulus ``cfg.lidar.refine_inner_m``
-    .. ``refine_outer_m`` around the candidate, each is fitted with a line (principal axis of
-    its pixels), and the point minimising the summed squared distances to the lines is returned
+    .. ``refine_outer_m`` around the candidate, cut at every other junction in it and reaching
+    its inner circle (as eq. 3's branches; the other carriageway of a dual road 13-15 m away
+    passes by, and as a line would pull the point half-way to it), each is fitted with a line
+    (principal axis of its pixels), and the point minimising the summed squared distances to
+    the lines is returned
     -- the argmin of eq. 3 (Sec. III-C1) on a smaller scale. ``point`` (2,) metres in the imprint's
     frame. Returns (2,) float64 metres, or ``None`` when fewer than two non-parallel branches
     are found or the result lies farther than ``refine_inner_m`` from ``point``."""
@@ -134,10 +156,16 @@ def refine_junction(skeleton: np.ndarray, point: np.ndarray, cfg: Config) -> np.
     rr, cc = np.mgrid[r0:r1, c0:c1]
     d2 = (rr + 0.5 - centre[0]) ** 2 + (cc + 0.5 - centre[1]) ** 2
     ring = (skeleton[r0:r1, c0:c1] & (d2 >= r_in**2) & (d2 <= r_out**2)).astype(np.uint8)
+    _cut_at_branch_points(ring, skeleton, r0, c0)
     n, labels = cv2.connectedComponents(ring, connectivity=8)
     rows, cols = pixels(ring)
     lab = labels[rows, cols]
     xy = pixel_centres_to_metric(rows + r0, cols + c0, m, res)
+    # A branch of this junction leaves it: its piece reaches the annulus' inner circle. The
+    # pieces that do not (the other carriageway of a dual road beyond the cut) pass by.
+    nearest = np.full(n, np.inf)
+    np.minimum.at(nearest, lab, np.sqrt(d2[rows, cols]))
+    leaves = nearest <= r_in + _RIM_PX
     # Per-branch sums of 1, x, y, xx, xy, yy give each branch's centroid and covariance.
     sums = [np.bincount(lab, weights=w, minlength=n) for w in (None, xy[:, 0], xy[:, 1])]
     moments = [
@@ -149,8 +177,8 @@ def refine_junction(skeleton: np.ndarray, point: np.ndarray, cfg: Config) -> np.
     min_pixels = 0.5 * (r_out - r_in)
     for k in range(1, n):
         count = sums[0][k]
-        if count < min_pixels:
-            continue  # a stray piece, not a branch crossing the annulus
+        if count < min_pixels or not leaves[k]:
+            continue  # a stray piece or one passing by, not a branch crossing the annulus
         c = np.array([sums[1][k], sums[2][k]]) / count
         sxx = moments[0][k] / count - c[0] ** 2
         sxy = moments[1][k] / count - c[0] * c[1]
@@ -192,9 +220,11 @@ def detect(imprints: LidarImprints, cfg: Config) -> Detection:
     if len(candidates):
         corner = corners[candidates[int(np.argmin(dist[candidates]))]].copy()
         # A wide or skewed crossing thins into two branch points joined by a short bridge, each
-        # with its own corner: refine from the middle of the corners around the nearest one.
+        # with its own corner: refine from the middle of the corners within refine_inner_m of
+        # the nearest one. Not farther: a dual carriageway's two crossings, 13-15 m apart, are
+        # two junctions in OSM (one node per carriageway), and their mean lies on neither.
         near = corners[candidates]
-        near = near[np.linalg.norm(near - corner, axis=1) <= 2.0 * lc.refine_inner_m]
+        near = near[np.linalg.norm(near - corner, axis=1) <= lc.refine_inner_m]
         refined = refine_junction(imprints.skeleton, near.mean(axis=0), cfg)
         position = corner if refined is None else refined
     return Detection(
