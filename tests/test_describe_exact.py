@@ -11,9 +11,9 @@ import numpy as np
 from scipy import ndimage
 
 from interkey.config import Config
-from interkey.describe.mitigate import _EIGHT, _RIM_PX, Branch, find_branches
+from interkey.describe.mitigate import _EIGHT, Branch, find_branches
 from interkey.describe.pattern import interkey_cells_per_ring, polar_cells_turned
-from interkey.geo import metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
+from interkey.geo import RIM_PX, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
 from interkey.lidar.imprint import branch_points, centreline, road_surface
 
 
@@ -54,7 +54,7 @@ def _plain_find_branches(
     bounds = np.searchsorted(lab, np.arange(1, n + 2))  # every label 1..n has a pixel
     sizes = np.diff(bounds)
     near = np.minimum.reduceat(d2[rows, cols], bounds[:-1])
-    keep = (sizes >= min_px) & (near < (ri + _RIM_PX) ** 2)
+    keep = (sizes >= min_px) & (near < (ri + RIM_PX) ** 2)
     out = []
     for k in np.flatnonzero(keep):
         rr = rows[bounds[k] : bounds[k + 1]]
@@ -77,7 +77,7 @@ def _plain_cut_at_junctions(
         return ann
     grown = ndimage.binary_dilation(junction, _EIGHT) & ann
     seg_lab, n_seg = ndimage.label(ann & ~grown, _EIGHT)
-    rim = ann & ((d2 < (ri + _RIM_PX) ** 2) | (d2 > (ro - _RIM_PX) ** 2))
+    rim = ann & ((d2 < (ri + RIM_PX) ** 2) | (d2 > (ro - RIM_PX) ** 2))
     seg_size = np.bincount(seg_lab.ravel(), minlength=n_seg + 1)
     seg_rim = np.zeros(n_seg + 1, bool)
     seg_rim[np.unique(seg_lab[rim])] = True

@@ -368,6 +368,12 @@ def pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pts[:, 1], pts[:, 0]
 
 
+RIM_PX = 1.5
+"""Pixels: a 1-px line that crosses a circle has a pixel centre within sqrt(2) px outside it, so a
+piece "reaches" a circle of radius r (pixels) when one of its pixel centres lies within r + RIM_PX
+of the centre (eq. 3's branches and the detector's refinement alike)."""
+
+
 def metric_to_pixel(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
     """(N, 2) metres (x, y) in an imprint's frame -> (N, 2) float64 (row, col), continuous.
 

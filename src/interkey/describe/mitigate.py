@@ -49,7 +49,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..config import DescribeConfig
-from ..geo import metric_to_pixel, pixel_centres_to_metric, pixels
+from ..geo import RIM_PX, metric_to_pixel, pixel_centres_to_metric, pixels
 from ..types import Site
 
 REASON_EMPTY = "empty road imprint"
@@ -57,7 +57,6 @@ REASON_FEW_BRANCHES = "fewer than two branches"
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 _EIGHT_U8 = _EIGHT.astype(np.uint8)
-_RIM_PX = 1.5  # a line crossing a circle has a pixel centre within sqrt(2) px outside it
 _LINE_SHIFT = 4  # sub-pixel bits of cv2 drawing
 
 
@@ -209,7 +208,7 @@ def find_branches(
     bounds = np.searchsorted(lab, np.arange(1, n + 2))  # every label 1..n has a pixel
     sizes = np.diff(bounds)
     near = np.minimum.reduceat(d2, bounds[:-1])
-    keep = (sizes >= min_px) & (near < (ri + _RIM_PX) ** 2)
+    keep = (sizes >= min_px) & (near < (ri + RIM_PX) ** 2)
     out = []
     for k in np.flatnonzero(keep):
         rr = rows[bounds[k] : bounds[k + 1]]
@@ -269,7 +268,7 @@ def _cut_at_junctions(
     in_grown = grown[rows, cols].astype(bool)
     seg_lab, n_seg = _components(u8 ^ grown)
     seg = seg_lab[rows, cols]  # 0 on the grown pixels
-    rim = (d2 < (ri + _RIM_PX) ** 2) | (d2 > (ro - _RIM_PX) ** 2)
+    rim = (d2 < (ri + RIM_PX) ** 2) | (d2 > (ro - RIM_PX) ** 2)
     seg_size = np.bincount(seg, minlength=n_seg + 1)
     seg_rim = np.zeros(n_seg + 1, bool)
     seg_rim[np.unique(seg[rim])] = True

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from ..config import Config
-from ..geo import SE2, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
+from ..geo import RIM_PX, SE2, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
 from ..types import Site
 from .accumulate import Cloud
 from .imprint import LidarImprints, branch_points, crossing_numbers, make_imprints, metres_to_pixels, pixels
@@ -56,9 +56,6 @@ class Detection:
     corner: np.ndarray | None
     position: np.ndarray | None
 
-
-_RIM_PX = 1.5
-"""A line crossing a circle has a pixel centre within sqrt(2) px outside it."""
 
 HARRIS_ROW_ALIGN = 64
 """The first row of the band :func:`harris_corners` computes is a multiple of this (see
@@ -165,7 +162,7 @@ def refine_junction(skeleton: np.ndarray, point: np.ndarray, cfg: Config) -> np.
     # pieces that do not (the other carriageway of a dual road beyond the cut) pass by.
     nearest = np.full(n, np.inf)
     np.minimum.at(nearest, lab, np.sqrt(d2[rows, cols]))
-    leaves = nearest <= r_in + _RIM_PX
+    leaves = nearest <= r_in + RIM_PX
     # Per-branch sums of 1, x, y, xx, xy, yy give each branch's centroid and covariance.
     sums = [np.bincount(lab, weights=w, minlength=n) for w in (None, xy[:, 0], xy[:, 1])]
     moments = [
