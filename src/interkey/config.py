@@ -245,11 +245,12 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 59
-BRISK_THRESHOLD = 153
+SCAN_CONTEXT_THRESHOLD = 63
+BRISK_THRESHOLD = 152
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
-Top-1 precision on the calibration drives is at least InterKey's at tau^h = 50."""
+Top-1 precision on the calibration drives is not significantly below InterKey's at tau^h = 50
+(one-sided 95 % Wilson bound)."""
 
 
 OSM_CONTEXT_GRID_ROADS = ("all", "drive", "paper")
@@ -312,8 +313,8 @@ class MatchConfig(_Section):
     )
     scan_context_threshold: int = _f(
         SCAN_CONTEXT_THRESHOLD,
-        "Scan Context's tau (of 480 bits): the threshold with InterKey's Top-1 precision at tau^h on the "
-        "calibration drives (interkey calibrate-thresholds)",
+        "Scan Context's tau (of 480 bits): the largest threshold whose Top-1 precision on the calibration "
+        "drives is not significantly below InterKey's at tau^h (interkey calibrate-thresholds)",
         min=0,
         max=100000,
     )

@@ -26,6 +26,13 @@ def calibrate_thresholds(
         max=1.0,
         help="Target Top-1 precision (default: InterKey's at its tau^h on the same drives).",
     ),
+    z: float = typer.Option(
+        1.645,
+        "--z",
+        min=0.0,
+        help="Tolerance: a threshold qualifies while the one-sided Wilson upper bound of its precision "
+        "at this normal quantile reaches the target (1.645: 95 %; 0: the precision itself must).",
+    ),
     workers: int = typer.Option(0, "--workers", min=0, help="Worker processes; 0: one per CPU core."),
     out: Path | None = typer.Option(
         None, "-o", "--out", help="YAML file with the thresholds found (a --config override)."
@@ -37,7 +44,7 @@ def calibrate_thresholds(
     Random drives through procedural towns (seeds SEED, SEED+1, ...; never the benchmark's maps),
     every method on the same detected sites; the target is InterKey's Top-1 precision at the
     paper's tau^h, and each baseline's threshold is the largest distance at which its own Top-1
-    precision is still at least that."""
+    precision is not significantly below that (the Wilson upper bound at --z reaches it)."""
     from ..evaluation.calibration import Top1, calibrate, calibration_drive, top1_of
     from ..evaluation.parallel import map_jobs
     from ..fileio import check_not_input
@@ -54,11 +61,12 @@ def calibrate_thresholds(
             calibration_drive, seeds, workers=n, shared={"length_m": length, "cfg": cfg}, progress=progress
         )
     top1 = {m: Top1.concat([top1_of(r[m]) for r in runs]) for m in METHODS}
-    target, found = calibrate(top1, cfg, target=precision)
+    target, found = calibrate(top1, cfg, target=precision, z=z)
     console.print(
         f"calibration: {drives} drives of {length:g} m through towns {seeds[0]}..{seeds[-1]}, "
         f"target Top-1 precision {target:.4f}"
         + (" (given)" if precision is not None else f" (InterKey at tau^h = {cfg.match.threshold})")
+        + f"; a threshold qualifies while its precision's Wilson upper bound at z = {z:g} reaches it"
     )
     console.print(
         f"{'method':<14}{'threshold':>10}{'bits':>6}{'precision':>11}{'accepted':>10}{'recall':>8}{'top1':>8}{'queries':>9}"
@@ -75,7 +83,7 @@ def calibrate_thresholds(
         from ..fileio import atomic_write_text
 
         header = (
-            f"# interkey calibrate-thresholds --drives {drives} --seed {seed} --length {length:g}: "
+            f"# interkey calibrate-thresholds --drives {drives} --seed {seed} --length {length:g} --z {z:g}: "
             f"Top-1 precision {target:.4f}\n"
         )
         atomic_write_text(out, header + yaml.safe_dump({"match": values}, sort_keys=False))

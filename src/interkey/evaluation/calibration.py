@@ -5,11 +5,15 @@ BRISK's 512, and their distances spread differently, so the same 50 bits would b
 test for them. The rule: on calibration drives that are not part of the benchmark (random routes
 through procedural towns, each with its own seed, ``--seed`` onwards), every method describes
 the same detected sites; InterKey's Top-1 precision at tau^h is the target, and each other
-method's threshold is the largest distance at which its own Top-1 precision is still at least
-that target (:func:`threshold_at_precision`): every method then accepts matches that are right as
-often as InterKey's are. The thresholds found are stored as the defaults of
-``match.scan_context_threshold`` and ``match.brisk_threshold``; ``docs/evaluation.md`` gives the
-run that set them.
+method's threshold is the largest distance at which its own Top-1 precision is not
+significantly below that target (:func:`threshold_at_precision`: the one-sided 95 % Wilson upper
+bound of the precision over the matches accepted reaches the target): every method then accepts
+matches that are right as often as InterKey's are, to within what the drives can tell. The
+tolerance matters where a precision curve is flat: Scan Context's lies between 0.62 and 0.69 from
+49 to 74 bits, so the point rule (``z = 0``) moved its threshold from 59 to 49 bits, a third of
+the acceptances, for a 0.6-point change of the target -- less than one standard error. The
+thresholds found are stored as the defaults of ``match.scan_context_threshold`` and
+``match.brisk_threshold``; ``docs/evaluation.md`` gives the run that set them.
 """
 
 from __future__ import annotations
@@ -34,6 +38,9 @@ from .accuracy import MethodRun, benchmark_sequence, prepare_map, with_seed
 
 ANCHOR = "interkey"
 """The method whose threshold (the paper's tau^h) sets the target precision."""
+
+CONFIDENCE_Z = 1.645
+"""The standard normal quantile of the one-sided 95 % bound of :func:`threshold_at_precision`."""
 
 
 @dataclass(frozen=True)
@@ -83,12 +90,33 @@ def precision_at(top1: Top1, threshold: float) -> float:
     return float(top1.true[accepted].mean()) if accepted.any() else math.nan
 
 
-def threshold_at_precision(top1: Top1, precision: float) -> int | None:
-    """The largest Top-1 distance t at which the precision of accepting ``d <= t`` is at least
-    ``precision``: the operating point with the most accepted matches at that precision (recall
-    grows with t). ``None`` when no threshold reaches it."""
+def wilson_upper(precision: np.ndarray, n: np.ndarray, z: float) -> np.ndarray:
+    """The upper end of the Wilson score interval of a proportion ``precision`` (fraction in
+    [0, 1]) observed over ``n`` >= 1 trials, at standard normal quantile ``z`` (one-sided: 1.645
+    for 95 %); ``z = 0`` returns ``precision``. Arrays broadcast; the result is in [0, 1]."""
+    p = np.asarray(precision, dtype=float)
+    n = np.asarray(n, dtype=float)
+    z2 = z * z
+    centre = p + z2 / (2.0 * n)
+    half = z * np.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n))
+    return np.minimum((centre + half) / (1.0 + z2 / n), 1.0)
+
+
+def threshold_at_precision(top1: Top1, precision: float, *, z: float = CONFIDENCE_Z) -> int | None:
+    """The largest Top-1 distance t at which the precision of accepting ``d <= t`` is not
+    significantly below ``precision``: its :func:`wilson_upper` bound at ``z`` over the matches
+    accepted is at least ``precision`` (``z = 0``: the precision itself is). The operating point
+    with the most accepted matches at that precision (recall grows with t). ``None`` when the
+    precision itself reaches ``precision`` at no threshold: the tolerance is for the sampling
+    error of a curve that does reach the target, not a licence for one that never does (a
+    method wrong on its closest match would otherwise qualify on that one match)."""
     curve = metrics.precision_recall(top1.distance, top1.true)
-    ok = np.flatnonzero(curve.precision >= precision - 1e-12)
+    if not np.any(curve.precision >= precision - 1e-12):
+        return None
+    d = np.asarray(top1.distance, dtype=float)
+    accepted = np.searchsorted(np.sort(d[np.isfinite(d)]), curve.thresholds, side="right")
+    upper = wilson_upper(curve.precision, accepted, z)
+    ok = np.flatnonzero(upper >= precision - 1e-12)
     return int(curve.thresholds[ok[-1]]) if len(ok) else None
 
 
@@ -109,10 +137,15 @@ class MethodCalibration:
 
 
 def calibrate(
-    top1_by_method: Mapping[str, Top1], cfg: Config, *, target: float | None = None
+    top1_by_method: Mapping[str, Top1],
+    cfg: Config,
+    *,
+    target: float | None = None,
+    z: float = CONFIDENCE_Z,
 ) -> tuple[float, dict[str, MethodCalibration]]:
     """The target precision (``target``, default InterKey's at its ``match.threshold``) and each
-    method's calibration; InterKey keeps the paper's tau^h."""
+    method's calibration at tolerance ``z`` (:func:`threshold_at_precision`); InterKey keeps the
+    paper's tau^h."""
     if target is None:
         if ANCHOR not in top1_by_method:
             raise InterkeyError(
@@ -123,7 +156,7 @@ def calibrate(
         raise InterkeyError("the calibration drives gave no accepted InterKey match: drive longer")
     out = {}
     for m, t1 in top1_by_method.items():
-        tau = decision_threshold(m, cfg.match) if m == ANCHOR else threshold_at_precision(t1, target)
+        tau = decision_threshold(m, cfg.match) if m == ANCHOR else threshold_at_precision(t1, target, z=z)
         accepted = np.isfinite(t1.distance) & (t1.distance <= (tau if tau is not None else -1))
         n_true = int(t1.true.sum())
         out[m] = MethodCalibration(
@@ -141,6 +174,7 @@ def calibrate(
 
 __all__ = [
     "ANCHOR",
+    "CONFIDENCE_Z",
     "MethodCalibration",
     "Top1",
     "calibrate",
@@ -148,4 +182,5 @@ __all__ = [
     "precision_at",
     "threshold_at_precision",
     "top1_of",
+    "wilson_upper",
 ]
