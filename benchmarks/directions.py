@@ -52,6 +52,7 @@ VARIANTS: dict[str, Variant] = {
     "sequential verification on (dir. 4)": {"localize": {"verification": "sequence"}},
     "road up to R^o = 40 m (dir. 1 off)": {"describe": {"road_reach_m": None}},
     "branches in any direction (eq. 3's, the paper)": {"describe": {"branch_max_angle_deg": None}},
+    "eq. 3 along nearly parallel lines (the paper)": {"describe": {"min_crossing_angle_deg": 0.0}},
     "paper-preset database (dir. 2 off)": {"roads": {"preset": "paper"}},
     "paper (preset, refinement, verification, registration, agreeing fixes off)": {
         "roads": {"preset": "paper"},

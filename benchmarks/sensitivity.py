@@ -67,6 +67,7 @@ ADDITIONS = (
     ("drive-preset database", {"roads": {"preset": "paper"}}),
     ("road within 20 m", {"describe": {"road_reach_m": None}}),
     ("branches run outward", {"describe": {"branch_max_angle_deg": None}}),
+    ("eq. 3 only where lines cross", {"describe": {"min_crossing_angle_deg": 0.0}}),
 )
 """Each addition to the paper and the setting that restores the paper's behaviour."""
 

@@ -215,3 +215,43 @@ def test_a_carriageway_passing_by_is_no_branch_and_does_not_pull_the_point() -> 
 )
 def test_runs_outward(start, centroid, expected) -> None:
     assert runs_outward(np.array(start), np.array(centroid), np.zeros(2), 60.0) is expected
+
+
+def test_nearly_parallel_branch_lines_keep_the_point_along_the_road() -> None:
+    """Two branches of one straight road whose centreline wanders: the west line falls 1 in 30,
+    the east 1 in 20, 1 m either side of the centre. They cross at (-70, 3), so the paper's
+    minimiser runs along the road to the disk's rim. With ``min_angle_deg`` the point only moves
+    across the road, onto the mean of the two lines."""
+    starts = np.array([[-10.0, 1.0], [10.0, -1.0]])
+    centroids = np.array([[-25.0, 1.5], [25.0, -1.75]])
+    paper = refine_point(starts, centroids, np.zeros(2), 10.0)
+    assert np.linalg.norm(paper) == pytest.approx(10.0, abs=1e-6)  # on the rim
+    assert paper[0] < -9.9
+    ours = refine_point(starts, centroids, np.zeros(2), 10.0, min_angle_deg=20.0)
+    assert abs(ours[0]) < 0.01 and abs(ours[1]) < 0.2
+    # Lines that do cross (a right angle, or 30 degrees) are refined as before.
+    cross = (np.array([[5.0, 2.0], [1.0, 6.0]]), np.array([[9.0, 2.0], [1.0, 9.0]]))
+    assert refine_point(*cross, np.zeros(2), 10.0, min_angle_deg=20.0) == pytest.approx([1.0, 2.0])
+    b = math.radians(30.0)
+    fork_starts = np.array([[3.0, 0.0], [3.0, 0.0]])
+    fork_centroids = np.array([[13.0, 0.0], [3.0 + 10 * math.cos(b), 10 * math.sin(b)]])
+    fork = refine_point(fork_starts, fork_centroids, np.zeros(2), 10.0, min_angle_deg=20.0)
+    assert fork == pytest.approx([3.0, 0.0], abs=1e-6)
+
+
+def test_a_side_road_too_short_to_be_a_branch_leaves_the_point_at_the_junction() -> None:
+    """A LiDAR detection at a T whose side road is seen over 12 m only, so that it ends 2 m into
+    the annulus and is no branch: the road west and east are the only branches, their lines the
+    ones of the test above. The refined point stays at the junction; the paper's runs 10 m along
+    the road to the rim of the disk."""
+    site = synthetic_site(_deg(0), buildings=None, modality="lidar", position_m=(0.0, 0.0))
+    road = np.zeros(site.road.shape, np.uint8)
+    lines = ([[-40.0, 2.0], [-10.0, 1.0], [0.0, 0.0], [10.0, -1.0], [40.0, -2.5]], [[0.0, 0.0], [0.0, -12.0]])
+    for line in lines:
+        _polyline(road, np.array(line), site.size, site.resolution, closed=False)
+    site = dataclasses.replace(site, road=road.astype(bool))
+    ours = mitigate_site(site, DescribeConfig())
+    assert ours.ok and len(ours.branches) == 2
+    assert np.linalg.norm(ours.refined) < 0.5
+    paper = mitigate_site(site, DescribeConfig(min_crossing_angle_deg=0.0))
+    assert np.linalg.norm(paper.refined) > 9.0

@@ -205,6 +205,15 @@ class DescribeConfig(_Section):
         min=0.0,
         max=180.0,
     )
+    min_crossing_angle_deg: float = _f(
+        20.0,
+        "eq. 3 moves the refined point only along directions in which its branch lines cross at "
+        "least at this angle: lines closer to parallel (a straight road whose side road is too short "
+        "to be a branch) fix the point across the road, not along it, which keeps rho_I's place "
+        "(0: only exactly parallel lines, as the paper's minimiser)",
+        min=0.0,
+        max=90.0,
+    )
     map_orientations: str = _f(
         "every-branch",
         "every-branch (beyond the paper): a map intersection gets one keypoint per branch orientation, "
@@ -764,7 +773,12 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "building_min_keyframes": 1,
         "fill_footprint": False,
     },
-    "describe": {"map_orientations": "characteristic", "road_reach_m": None, "branch_max_angle_deg": None},
+    "describe": {
+        "map_orientations": "characteristic",
+        "road_reach_m": None,
+        "branch_max_angle_deg": None,
+        "min_crossing_angle_deg": 0.0,
+    },
     "match": {
         "query_orientations": "characteristic",
         "yaw_search_deg": 0.0,

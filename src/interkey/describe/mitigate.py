@@ -142,7 +142,9 @@ def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = No
         return Mitigation(position, site.resolution, branches, None, None, None, REASON_FEW_BRANCHES)
     starts = np.array([b.start for b in branches])
     centroids = np.array([b.centroid for b in branches])
-    refined = refine_point(starts, centroids, position, cfg.inner_radius_m)
+    refined = refine_point(
+        starts, centroids, position, cfg.inner_radius_m, min_angle_deg=cfg.min_crossing_angle_deg
+    )
     refined_road = refine_road(road, position, site.resolution, cfg.inner_radius_m, refined, starts)
     building = cast_rays(np.asarray(site.building, dtype=bool), refined, site.resolution, reach)
     if cfg.road_reach_m is not None:
@@ -315,13 +317,26 @@ def _cut_at_junctions(
 # ---------------------------------------------------------------------------------------------
 
 
-def refine_point(starts: np.ndarray, centroids: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+def refine_point(
+    starts: np.ndarray,
+    centroids: np.ndarray,
+    centre: np.ndarray,
+    radius: float,
+    *,
+    min_angle_deg: float = 0.0,
+) -> np.ndarray:
     """Eq. 3: the point of the disk |p - centre| <= radius minimising the sum of squared
     perpendicular distances to the lines through ``starts[b]`` and ``centroids[b]``.
 
     ``starts``, ``centroids`` (B, 2) and ``centre`` (2,) in metres (any one frame); returns (2,)
     float64 in the same frame. With f(p) = sum_b |P_b (p - s_b)|^2, P_b = I - u_b u_b^T, and
-    q = p - centre: minimise q^T A q - 2 g^T q with A = sum P_b, g = sum P_b (s_b - centre)."""
+    q = p - centre: minimise q^T A q - 2 g^T q with A = sum P_b, g = sum P_b (s_b - centre).
+
+    ``min_angle_deg`` (beyond the paper): an eigen-direction of A whose curvature is below what
+    two lines crossing at that angle give (eigenvalue ratio tan^2(angle / 2)) takes no step, as an
+    exactly flat one does. Two branches of one straight road are nearly parallel; their lines
+    cross far off, so the paper's minimiser runs along the road to the disk's rim (R^i from
+    centre) where it should stay at centre. 0: only exactly flat directions (the paper)."""
     starts = np.asarray(starts, dtype=float).reshape(-1, 2)
     centroids = np.asarray(centroids, dtype=float).reshape(-1, 2)
     centre = np.asarray(centre, dtype=float).reshape(2)
@@ -333,12 +348,14 @@ def refine_point(starts: np.ndarray, centroids: np.ndarray, centre: np.ndarray, 
     g = np.einsum("bij,bj->i", proj, starts - centre)
     evals, evecs = np.linalg.eigh(a)
     gp = evecs.T @ g
-    tol = 1e-9 * max(float(evals.max()), 1.0)
+    flat = math.tan(math.radians(min(max(min_angle_deg, 0.0), 90.0)) / 2.0) ** 2
+    tol = max(1e-9 * max(float(evals.max()), 1.0), flat * float(evals.max()))
 
     def solve(lam: float) -> np.ndarray:
         den = evals + lam
-        # Directions of zero curvature (parallel lines) take no step: the minimiser nearest centre.
-        return np.divide(gp, den, out=np.zeros(2), where=den > tol)
+        # Directions of (nearly) zero curvature (parallel lines) take no step: the minimiser nearest
+        # centre.
+        return np.divide(gp, den, out=np.zeros(2), where=evals > tol)
 
     q = solve(0.0)
     if np.linalg.norm(q) > radius:
