@@ -254,7 +254,7 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 63
+SCAN_CONTEXT_THRESHOLD = 62
 BRISK_THRESHOLD = 152
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
