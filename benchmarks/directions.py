@@ -6,7 +6,10 @@ name. Most variants share the defaults' sites; one that sets a section of
 :data:`~benchmarks.town_variants.DETECTION_SECTIONS` (the road labels) gets its own.
 
     python -m benchmarks.directions [--sequences 00,02,...] [--seeds 0,1,2] [--workers 1]
-        [--out DIR]
+        [--only TEXT ...] [--out DIR]
+
+``--only TEXT`` (repeatable) runs the defaults and the variants whose name contains one of the
+texts, e.g. ``--only "eq. 3" --only "verification off"``: a few rows in a fraction of the time.
 
 Protocol (say it next to the numbers): simulated LiDAR along the real KITTI poses over the real
 OSM maps, the default (calibrated) world seeded by each ``--seeds`` value, InterKey only. Per
@@ -41,7 +44,7 @@ from .town_variants import DETECTION_SECTIONS, Variant
 METHOD = "interkey"
 
 VARIANTS: dict[str, Variant] = {
-    "defaults (every direction kept)": {},
+    "defaults (every direction kept)": {},  # DEFAULTS
     "parking counts as road (before the parking change)": {"lidar": {"road_labels": (40, 44, 60)}},
     "geometric verification off (dir. 6)": {"match": {"verify_geometry": False}},
     "verification without the descriptor fallback": {"match": {"verify_fallback": False}},
@@ -66,9 +69,26 @@ VARIANTS: dict[str, Variant] = {
 KEYS = ("recall_top1", "recall_top10", "recall_2m", "recall_5m", "fix_precision_10m", "estimated")
 
 
-def _job(job: tuple[str, int], *, maps: dict, data_dir: Path) -> dict[str, dict[str, Any]]:
+DEFAULTS = "defaults (every direction kept)"
+
+
+def selected(only: list[str] | None) -> dict[str, Variant]:
+    """The variants to run: all of :data:`VARIANTS` when ``only`` is empty, else the defaults and
+    every variant whose name contains one of the texts of ``only`` (case-sensitive). A text that
+    names no variant is a ``ValueError`` naming it."""
+    if not only:
+        return dict(VARIANTS)
+    for text in only:
+        if not any(text in name for name in VARIANTS):
+            raise ValueError(f"--only {text!r} names no variant of benchmarks.directions")
+    return {n: v for n, v in VARIANTS.items() if n == DEFAULTS or any(t in n for t in only)}
+
+
+def _job(
+    job: tuple[str, int], *, maps: dict, data_dir: Path, variants: dict[str, Variant] | None = None
+) -> dict[str, dict[str, Any]]:
     """One (sequence, seed): variant -> InterKey's per-sequence figures, plus the pooled counts
-    ``frames_estimated`` and ``frames_within_10m``."""
+    ``frames_estimated`` and ``frames_within_10m``, for ``variants`` (default: all)."""
     sequence, seed = job
     base = bm.with_seed(Config(), seed)
     data = maps[sequence]
@@ -77,7 +97,7 @@ def _job(job: tuple[str, int], *, maps: dict, data_dir: Path) -> dict[str, dict[
     bundles: dict[str, bm.MapBundle] = {}
     detected: dict[str, list] = {}  # one detection per distinct detection setting
     out: dict[str, dict[str, Any]] = {}
-    for name, variant in VARIANTS.items():
+    for name, variant in (VARIANTS if variants is None else variants).items():
         cfg = with_overrides(base, variant)
         key = repr([getattr(cfg, s, None) for s in DB_SECTIONS])
         if key not in bundles:
@@ -116,7 +136,8 @@ def seed_figures(by_seq: dict[str, dict[str, Any]]) -> dict[str, float]:
 def render(per_seed: dict[int, dict[str, dict[str, float]]]) -> str:
     """Markdown table: variant | mean ± std over the seeds of :data:`KEYS`."""
     lines = ["| variant | " + " | ".join(KEYS) + " |", "|---" + "|---:" * len(KEYS) + "|"]
-    for name in VARIANTS:
+    names = next(iter(per_seed.values())).keys() if per_seed else ()
+    for name in [n for n in VARIANTS if n in names]:
         cells = []
         for k in KEYS:
             m, s = mean_std([per_seed[seed][name][k] for seed in per_seed])
@@ -132,7 +153,12 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     p.add_argument("--out", type=Path, default=Path("out/directions"))
+    p.add_argument("--only", action="append", help="run the defaults and the variants naming this text")
     args = p.parse_args()
+    try:
+        variants = selected(args.only)
+    except ValueError as exc:
+        p.error(str(exc))
     sequences = [s for s in args.sequences.split(",") if s]
     seeds = [int(s) for s in args.seeds.split(",") if s]
     root = bm.check_data_dir(args.data, sequences)
@@ -141,7 +167,7 @@ def main() -> None:
     maps = {s: bm.load_benchmark_map(root, s) for s in sequences}
     jobs = [(s, seed) for seed in seeds for s in sequences]
     done = map_jobs(
-        _job, jobs, workers=args.workers, shared={"maps": maps, "data_dir": root},
+        _job, jobs, workers=args.workers, shared={"maps": maps, "data_dir": root, "variants": variants},
         progress=lambda d, t: print(f"  {d}/{t} jobs, {time.perf_counter() - start:.0f} s", flush=True),
     )  # fmt: skip
     raw: dict[int, dict[str, dict[str, dict[str, Any]]]] = {}

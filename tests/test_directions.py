@@ -51,6 +51,22 @@ def test_only_the_road_label_variant_changes_the_detections_and_each_changes_wha
                 )
 
 
+def test_only_selects_the_defaults_and_the_variants_named() -> None:
+    from benchmarks.directions import DEFAULTS, selected
+
+    assert selected(None) == VARIANTS and selected([]) == VARIANTS
+    few = selected(["eq. 3", "registration off"])
+    assert list(few) == [
+        DEFAULTS,
+        "registration off (dir. 5)",
+        "branches in any direction (eq. 3's, the paper)",
+        "eq. 3 along nearly parallel lines (the paper)",
+    ]
+    assert few[DEFAULTS] == {}
+    with pytest.raises(ValueError, match="'no such row'"):
+        selected(["eq. 3", "no such row"])
+
+
 def test_the_sensitivity_study_switches_off_exactly_the_paper_mode() -> None:
     """benchmarks/sensitivity.py's ADDITIONS, one at a time and all at once, are config.PAPER_MODE:
     an addition added to one but not the other would leave the "paper" rows wrong."""
