@@ -43,8 +43,11 @@ from .town_variants import DETECTION_SECTIONS, Variant
 
 METHOD = "interkey"
 
+DEFAULTS = "defaults (every direction kept)"
+"""The row of the defaults, always run."""
+
 VARIANTS: dict[str, Variant] = {
-    "defaults (every direction kept)": {},  # DEFAULTS
+    DEFAULTS: {},
     "parking counts as road (before the parking change)": {"lidar": {"road_labels": (40, 44, 60)}},
     "geometric verification off (dir. 6)": {"match": {"verify_geometry": False}},
     "verification without the descriptor fallback": {"match": {"verify_fallback": False}},
@@ -67,9 +70,6 @@ VARIANTS: dict[str, Variant] = {
 """Each variant's changes to the defaults (section -> key -> value)."""
 
 KEYS = ("recall_top1", "recall_top10", "recall_2m", "recall_5m", "fix_precision_10m", "estimated")
-
-
-DEFAULTS = "defaults (every direction kept)"
 
 
 def selected(only: list[str] | None) -> dict[str, Variant]:

@@ -26,12 +26,12 @@ def calibrate_thresholds(
         max=1.0,
         help="Target Top-1 precision (default: InterKey's at its tau^h on the same drives).",
     ),
-    z: float = typer.Option(
-        1.645,
+    z: float | None = typer.Option(
+        None,
         "--z",
         min=0.0,
         help="Tolerance: a threshold qualifies while the one-sided Wilson upper bound of its precision "
-        "at this normal quantile reaches the target (1.645: 95 %; 0: the precision itself must).",
+        "at this normal quantile reaches the target (default: 95 %; 0: the precision itself must).",
     ),
     workers: int = typer.Option(0, "--workers", min=0, help="Worker processes; 0: one per CPU core."),
     out: Path | None = typer.Option(
@@ -45,7 +45,7 @@ def calibrate_thresholds(
     every method on the same detected sites; the target is InterKey's Top-1 precision at the
     paper's tau^h, and each baseline's threshold is the largest distance at which its own Top-1
     precision is not significantly below that (the Wilson upper bound at --z reaches it)."""
-    from ..evaluation.calibration import Top1, calibrate, calibration_drive, top1_of
+    from ..evaluation.calibration import CONFIDENCE_Z, Top1, calibrate, calibration_drive, top1_of
     from ..evaluation.parallel import map_jobs
     from ..fileio import check_not_input
     from ..methods import METHODS
@@ -54,6 +54,7 @@ def calibrate_thresholds(
     if out is not None:
         check_not_input(out, config)  # the YAML written would replace the config it was run with
     cfg = load_config(config)
+    z = CONFIDENCE_Z if z is None else z
     seeds = list(range(seed, seed + drives))
     n = worker_count(workers, len(seeds))
     with progress_bar(f"{drives} calibration drives on {n} worker(s)") as progress:
