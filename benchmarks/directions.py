@@ -59,6 +59,7 @@ VARIANTS: dict[str, Variant] = {
     "road up to R^o = 40 m (dir. 1 off)": {"describe": {"road_reach_m": None}},
     "branches in any direction (eq. 3's, the paper)": {"describe": {"branch_max_angle_deg": None}},
     "eq. 3 along nearly parallel lines (the paper)": {"describe": {"min_crossing_angle_deg": 0.0}},
+    "road surface opened with a 1 m disk (before the driveway change)": {"lidar": {"opening_radius_m": 1.0}},
     "paper-preset database (dir. 2 off)": {"roads": {"preset": "paper"}},
     "paper (preset, refinement, verification, registration, agreeing fixes off)": {
         "roads": {"preset": "paper"},

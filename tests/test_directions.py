@@ -36,11 +36,14 @@ def test_seed_figures_mean_recall_at_topn_weight_recall_at_k_m_by_frames_and_poo
     assert math.isnan(none["fix_precision_10m"]) and none["estimated"] == 0.0
 
 
-def test_only_the_road_label_variant_changes_the_detections_and_each_changes_what_it_names() -> None:
+def test_only_the_lidar_variants_change_the_detections_and_each_changes_what_it_names() -> None:
     base = Config()
     detecting = {name for name, v in VARIANTS.items() if set(v) & set(DETECTION_SECTIONS)}
     # The other rows share the defaults' detected sites, so they differ only by what they name.
-    assert detecting == {"parking counts as road (before the parking change)"}
+    assert detecting == {
+        "parking counts as road (before the parking change)",
+        "road surface opened with a 1 m disk (before the driveway change)",
+    }
     for name, variant in VARIANTS.items():
         cfg = with_overrides(base, variant)
         for section, keys in variant.items():

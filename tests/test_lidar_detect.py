@@ -270,3 +270,33 @@ def test_a_dual_carriageway_gives_the_crossing_nearest_not_the_middle_of_both() 
     det = detect(make_imprints(cloud, CFG), CFG)
     assert det.position is not None
     assert np.linalg.norm(det.position - [20.0, 0.0]) < 2.0
+
+
+@pytest.mark.parametrize(("width", "opening_m", "junction"), [
+    (2.6, 1.5, False),  # a driveway the network calls road: opened away, no junction
+    (2.6, 1.0, True),  # the 1 m opening used before: a false junction at the driveway
+    (4.0, 1.5, True),  # a 4 m service road stays a side road
+])  # fmt: skip
+def test_the_opening_removes_driveways_and_keeps_narrow_side_roads(width, opening_m, junction) -> None:
+    """A straight 7 m road along x with a strip of ``width`` metres leaving it at x = 12 m and
+    running 15 m beyond the kerb (to y = 18.5 m: a spur of ~17 m from the centreline, longer
+    than the spur limit). The opening's disk (``lidar.opening_radius_m``, 1.5 m: 3 m across)
+    does not fit into a 2.6 m driveway, the narrowest of the simulator's unmapped paved strips,
+    so it leaves no side branch; it fits into a 4 m service road, which is detected at its
+    junction."""
+    rng = np.random.default_rng(5)
+    road = np.concatenate(
+        [
+            _strip(rng, np.array([-50.0, 0.0]), np.array([60.0, 0.0]), 7.0),
+            _strip(rng, np.array([12.0, 3.0]), np.array([12.0, 18.5]), width),
+        ]
+    )
+    none = np.zeros((0, 2), np.float32)
+    cloud = Cloud(road=road.astype(np.float32), building=none, centre=0, keyframe_xy=np.zeros((1, 2)))
+    cfg = CFG.replace(lidar=dataclasses.replace(CFG.lidar, opening_radius_m=opening_m))
+    det = detect(make_imprints(cloud, cfg), cfg)
+    if junction:
+        assert det.position is not None
+        assert np.linalg.norm(det.position - [12.0, 0.0]) < 2.0
+    else:
+        assert det.position is None

@@ -147,7 +147,11 @@ class LidarConfig(_Section):
         30.0, "enclosed holes of the closed road surface smaller than this are filled, m^2 (0: none)", min=0.0
     )
     opening_radius_m: float = _f(
-        1.0, "radius of the disk opening the road surface, metres", min=0.0, max=20.0
+        1.5,
+        "radius of the disk opening the road surface, metres: strips narrower than its diameter "
+        "(3 m) go, such as a driveway whose paving the segmentation takes in part for road",
+        min=0.0,
+        max=20.0,
     )
     spur_length_m: float = _f(
         10.0, "centreline spurs shorter than this (end to branch point) are pruned, metres (0: none)", min=0.0
@@ -254,8 +258,8 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 62
-BRISK_THRESHOLD = 152
+SCAN_CONTEXT_THRESHOLD = 64
+BRISK_THRESHOLD = 144
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is not significantly below InterKey's at tau^h = 50
