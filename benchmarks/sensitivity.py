@@ -53,6 +53,7 @@ ADDITIONS = (
     ("junction radius", {"lidar": {"junction_radius_m": None}}),
     ("junction refinement", {"lidar": {"refine_outer_m": None}}),
     ("spur pruning", {"lidar": {"spur_length_m": 0.0}}),
+    ("3 m opening", {"lidar": {"opening_radius_m": 1.0}}),
     ("hole filling", {"lidar": {"hole_area_m2": 0.0}}),
     ("building height filter", {"lidar": {"building_min_height_m": None}}),
     ("building persistence", {"lidar": {"building_min_keyframes": 1}}),

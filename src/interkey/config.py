@@ -772,6 +772,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "junction_radius_m": None,
         "refine_outer_m": None,
         "spur_length_m": 0.0,
+        "opening_radius_m": 1.0,
         "hole_area_m2": 0.0,
         "building_min_height_m": None,
         "building_min_keyframes": 1,
