@@ -327,7 +327,7 @@ def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> 
     x, y = (float(v.split()[1]) for v in lines["detected"].split(",")[:2])
     assert np.hypot(x, y) < 5.0
     # The map keypoint of the branch that OSM and the scans draw alike (describe.map_orientations:
-    # every-branch, chosen on town drives) ranks the junction first, 0.5 m from the truth; with
+    # every-branch, chosen on town drives) ranks the junction first, 0.6 m from the truth; with
     # parking not counted as road (lidar.road_labels) it is close enough (36 bits) and distinctive
     # enough to be accepted (with parking as road: 41 bits, refused by the ratio test).
     assert lines["true_rank"] == "1"
@@ -335,7 +335,7 @@ def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> 
     assert lines["accepted"].startswith("yes")
     # Geometric verification (match.verify_geometry): the real window's centreline and building
     # points fit the map at the junction's implied pose (0.79 of them) far better than at any other
-    # candidate's (0.44), so the fix passes verify_min_share and verify_margin.
+    # candidate's (0.42), so the fix passes verify_min_share and verify_margin.
     fit = float(lines["accepted"].split("fit ")[1].split()[0])
     assert fit >= 0.7
     assert picture.is_file()
