@@ -149,7 +149,8 @@ class LidarConfig(_Section):
     opening_radius_m: float = _f(
         1.5,
         "radius of the disk opening the road surface, metres: strips narrower than its diameter "
-        "(3 m) go, such as a driveway whose paving the segmentation takes in part for road",
+        "(3 m at 1.5) go, such as a driveway whose paving the segmentation takes in part for road "
+        "(1: the 1 m disk used before, which the paper mode keeps; the paper names no size)",
         min=0.0,
         max=20.0,
     )
