@@ -86,10 +86,10 @@ def selected(only: list[str] | None) -> dict[str, Variant]:
 
 
 def _job(
-    job: tuple[str, int], *, maps: dict, data_dir: Path, variants: dict[str, Variant] | None = None
+    job: tuple[str, int], *, maps: dict, data_dir: Path, variants: dict[str, Variant]
 ) -> dict[str, dict[str, Any]]:
     """One (sequence, seed): variant -> InterKey's per-sequence figures, plus the pooled counts
-    ``frames_estimated`` and ``frames_within_10m``, for ``variants`` (default: all)."""
+    ``frames_estimated`` and ``frames_within_10m``, for ``variants`` (:func:`selected`)."""
     sequence, seed = job
     base = bm.with_seed(Config(), seed)
     data = maps[sequence]
@@ -98,7 +98,7 @@ def _job(
     bundles: dict[str, bm.MapBundle] = {}
     detected: dict[str, list] = {}  # one detection per distinct detection setting
     out: dict[str, dict[str, Any]] = {}
-    for name, variant in (VARIANTS if variants is None else variants).items():
+    for name, variant in variants.items():
         cfg = with_overrides(base, variant)
         key = repr([getattr(cfg, s, None) for s in DB_SECTIONS])
         if key not in bundles:

@@ -252,6 +252,12 @@ def _strip(rng: np.random.Generator, a: np.ndarray, b: np.ndarray, width: float)
     return a + rng.uniform(0.0, length, k)[:, None] * u + rng.uniform(-width / 2, width / 2, k)[:, None] * n
 
 
+def _road_cloud(road: np.ndarray) -> Cloud:
+    """A one-keyframe cloud of road points only (``road`` (N, 2) metres, L_c), no buildings."""
+    none = np.zeros((0, 2), np.float32)
+    return Cloud(road=road.astype(np.float32), building=none, centre=0, keyframe_xy=np.zeros((1, 2)))
+
+
 def test_a_dual_carriageway_gives_the_crossing_nearest_not_the_middle_of_both() -> None:
     """A cross street over a dual road whose carriageways lie 14 m apart: OSM has two junction
     nodes, A (20, 0) and B (20, -14). The vehicle at the origin sees A nearest; the detection is A,
@@ -265,8 +271,7 @@ def test_a_dual_carriageway_gives_the_crossing_nearest_not_the_middle_of_both() 
             _strip(rng, np.array([20.0, -60.0]), np.array([20.0, 50.0]), 7.0),
         ]
     )
-    none = np.zeros((0, 2), np.float32)
-    cloud = Cloud(road=road.astype(np.float32), building=none, centre=0, keyframe_xy=np.zeros((1, 2)))
+    cloud = _road_cloud(road)
     det = detect(make_imprints(cloud, CFG), CFG)
     assert det.position is not None
     assert np.linalg.norm(det.position - [20.0, 0.0]) < 2.0
@@ -291,8 +296,7 @@ def test_the_opening_removes_driveways_and_keeps_narrow_side_roads(width, openin
             _strip(rng, np.array([12.0, 3.0]), np.array([12.0, 18.5]), width),
         ]
     )
-    none = np.zeros((0, 2), np.float32)
-    cloud = Cloud(road=road.astype(np.float32), building=none, centre=0, keyframe_xy=np.zeros((1, 2)))
+    cloud = _road_cloud(road)
     cfg = CFG.replace(lidar=dataclasses.replace(CFG.lidar, opening_radius_m=opening_m))
     det = detect(make_imprints(cloud, cfg), cfg)
     if junction:
