@@ -54,6 +54,7 @@ ADDITIONS = (
     ("junction refinement", {"lidar": {"refine_outer_m": None}}),
     ("spur pruning", {"lidar": {"spur_length_m": 0.0}}),
     ("3 m opening", {"lidar": {"opening_radius_m": 1.0}}),
+    ("ground veto", {"lidar": {"veto_labels": ()}}),
     ("hole filling", {"lidar": {"hole_area_m2": 0.0}}),
     ("building height filter", {"lidar": {"building_min_height_m": None}}),
     ("building persistence", {"lidar": {"building_min_keyframes": 1}}),

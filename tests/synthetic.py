@@ -221,3 +221,13 @@ def keypoint_database(
         config={} if config is None else config,
         source=source,
     )
+
+
+def assert_detected_at(position: np.ndarray | None, junction_m: Sequence[float] | None) -> None:
+    """A LiDAR detection's ``position`` ((2,) metres, L_c, or None) lies within 2 m of
+    ``junction_m``, or there is none when ``junction_m`` is None."""
+    if junction_m is None:
+        assert position is None
+    else:
+        assert position is not None
+        assert np.linalg.norm(np.asarray(position) - np.asarray(junction_m, dtype=float)) < 2.0

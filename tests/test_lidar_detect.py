@@ -23,6 +23,7 @@ from interkey.lidar.imprint import (
     rasterize,
     thin,
 )
+from synthetic import assert_detected_at
 
 CFG = Config()
 
@@ -299,8 +300,4 @@ def test_the_opening_removes_driveways_and_keeps_narrow_side_roads(width, openin
     cloud = _road_cloud(road)
     cfg = CFG.replace(lidar=dataclasses.replace(CFG.lidar, opening_radius_m=opening_m))
     det = detect(make_imprints(cloud, cfg), cfg)
-    if junction:
-        assert det.position is not None
-        assert np.linalg.norm(det.position - [12.0, 0.0]) < 2.0
-    else:
-        assert det.position is None
+    assert_detected_at(det.position, (12.0, 0.0) if junction else None)

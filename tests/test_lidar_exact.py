@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from interkey.config import Config
+from interkey.config import Config, with_overrides
 from interkey.geo import metric_to_pixel
 from interkey.lidar.accumulate import (
     CACHE_CELL_FRACTION,
@@ -349,7 +349,7 @@ def test_keyframe_points_gathered_by_rows_are_the_masked_points() -> None:
     """keyframe_points against its plain formulation (boolean row masks of the (N, 3) view, the
     range computed twice), on a scan with non-finite and far points."""
     rng = np.random.default_rng(9)
-    cfg = Config()
+    cfg = with_overrides(Config(), {"lidar": {"veto_labels": (44, 48)}})
     lc = cfg.lidar
     n = 20000
     pts = np.c_[rng.normal(0, 30, (n, 2)), rng.uniform(-2.5, 8.0, n), rng.random(n)].astype(np.float32)
@@ -374,5 +374,6 @@ def test_keyframe_points_gathered_by_rows_are_the_masked_points() -> None:
     cell = cfg.image.resolution * CACHE_CELL_FRACTION
     assert np.array_equal(got.road, thin_to_cells(road, cell))
     assert np.array_equal(got.building, thin_to_cells(building, cell))
+    assert np.array_equal(got.ground, thin_to_cells(xyz[near & np.isin(semantic, lc.veto_labels)], cell))
     assert np.array_equal(got.free_range, free)
     assert (got.finite, got.non_finite) == (n - 3, 3)

@@ -143,6 +143,14 @@ class LidarConfig(_Section):
     closing_radius_m: float = _f(
         1.0, "radius of the disk closing the road surface, metres", min=0.0, max=20.0
     )
+    veto_labels: tuple[int, ...] = _f(
+        (44, 48, 49, 72),
+        "ground seen as another class takes a pixel out of the closed road surface (beyond the paper): "
+        "SemanticKITTI raw label ids whose points, where they outnumber the road points around a pixel, "
+        "veto it, so that the closing does not pave a driveway or forecourt between the blobs of it "
+        "the segmentation takes for road (44 parking, 48 sidewalk, 49 other ground, 72 terrain; empty: the "
+        "closing and hole filling alone, as in the paper)",
+    )
     hole_area_m2: float = _f(
         30.0, "enclosed holes of the closed road surface smaller than this are filled, m^2 (0: none)", min=0.0
     )
@@ -259,8 +267,8 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 64
-BRISK_THRESHOLD = 144
+SCAN_CONTEXT_THRESHOLD = 110
+BRISK_THRESHOLD = 141
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is not significantly below InterKey's at tau^h = 50
@@ -774,6 +782,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "refine_outer_m": None,
         "spur_length_m": 0.0,
         "opening_radius_m": 1.0,
+        "veto_labels": (),
         "hole_area_m2": 0.0,
         "building_min_height_m": None,
         "building_min_keyframes": 1,

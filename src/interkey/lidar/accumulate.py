@@ -21,6 +21,9 @@ Choices where the paper is silent:
   point per pixel-sized cell, rotated into another keyframe's frame, leaves about a quarter of
   the covered pixels empty, which would punch holes into thin walls; at half the resolution the
   loss is below 1 %.
+* With ``cfg.lidar.veto_labels`` each keyframe also keeps its points of those labels (ground seen
+  as parking, sidewalk, ...), thinned like the road, which veto the closed road surface where they
+  outnumber the road points (:func:`interkey.lidar.imprint.ground_veto`).
 * The transform uses the full 3-D odometry pose ``T_Lc_Lk = T_O_Lc^-1 . T_O_Lk``, then drops z.
 * The vehicle's own footprint is road (``cfg.lidar.fill_footprint``, beyond the paper). A
   spinning LiDAR sees no ground within a few metres of itself (the lowest beam of an HDL-64E at
@@ -74,11 +77,14 @@ class KeyframePoints:
       cell (see :data:`CACHE_CELL_FRACTION`).
     * ``free_range`` -- (:data:`FREE_SPACE_BINS`,) float32 metres: the keyframe's free road space
       per azimuth bin (:func:`free_space`); empty when ``cfg.lidar.fill_footprint`` is off.
+    * ``ground`` -- (G, 3) float32: the points of ``cfg.lidar.veto_labels`` (ground seen as
+      another class than road), thinned like the road; empty when that list is.
     """
 
     road: np.ndarray
     building: np.ndarray
     free_range: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    ground: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
     finite: int = 0
     non_finite: int = 0
 
@@ -97,6 +103,8 @@ class Cloud:
       road space (:func:`free_space`; a vertex per azimuth bin); ``None``: no footprint fill.
     * ``path_xy`` -- (P, 2) float64 metres, frame L_c: the vehicle's position at every frame from
       the window's first to its last keyframe (odometry); ``None``: no footprint fill.
+    * ``ground`` -- (G, 2) float32, metres, frame L_c: the points of ``cfg.lidar.veto_labels``,
+      which veto the closed road surface where they outnumber the road points; ``None``: no veto.
     """
 
     road: np.ndarray
@@ -106,6 +114,7 @@ class Cloud:
     building_source: np.ndarray | None = None
     free_space: np.ndarray | None = None
     path_xy: np.ndarray | None = None
+    ground: np.ndarray | None = None
 
 
 def _label_mask(semantic: np.ndarray, labels: tuple[int, ...]) -> np.ndarray:
@@ -255,10 +264,14 @@ def keyframe_points(scan: Scan, cfg: Config) -> KeyframePoints:
         else:
             log.debug("too few road points for a ground plane; keeping all building points")
     cell = cfg.image.resolution * CACHE_CELL_FRACTION
+    ground = np.zeros((0, 3), np.float32)
+    if lc.veto_labels:
+        ground = np.take(points, np.flatnonzero(near & _label_mask(semantic, lc.veto_labels)), axis=0)[:, :3]
     return KeyframePoints(
         road=thin_to_cells(road, cell),
         building=thin_to_cells(building, cell),
         free_range=free,
+        ground=thin_to_cells(ground, cell),
         finite=n_finite,
         non_finite=len(scan.points) - n_finite,
     )
@@ -315,6 +328,7 @@ class KeyframeCache:
             int(k),
             tuple(lc.road_labels),
             tuple(lc.building_labels),
+            tuple(lc.veto_labels),
             lc.max_range_m,
             lc.building_min_height_m,
             lc.fill_footprint,
@@ -366,7 +380,8 @@ def accumulate(
     kps = [cache.get(seq, k, cfg) for k in window.frames]
     road = np.empty((sum(len(p.road) for p in kps), 2), np.float32)
     building = np.empty((sum(len(p.building) for p in kps), 2), np.float32)
-    n_road = n_building = 0
+    ground = np.empty((sum(len(p.ground) for p in kps), 2), np.float32)
+    n_road = n_building = n_ground = 0
     origins, free = [], []
     for k, pts in zip(window.frames, kps, strict=True):
         T = T_Lc_O @ T_O[k]
@@ -374,6 +389,7 @@ def accumulate(
         b = T[:2, 3].astype(np.float32)
         n_road = _moved_into(road, n_road, pts.road, A, b)
         n_building = _moved_into(building, n_building, pts.building, A, b)
+        n_ground = _moved_into(ground, n_ground, pts.ground, A, b)
         origins.append(T[:2, 3])
         if len(pts.free_range):
             free.append(free_space_polygon(pts.free_range) @ T[:2, :2].T + T[:2, 3])
@@ -390,4 +406,5 @@ def accumulate(
         building_source=source,
         free_space=np.asarray(free, dtype=np.float32) if free else None,
         path_xy=path,
+        ground=ground if cfg.lidar.veto_labels else None,
     )

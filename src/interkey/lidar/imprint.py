@@ -13,6 +13,12 @@ Choices where the paper is silent (see ``docs/lidar.md``):
   driven within the window (:func:`footprint_mask`) are added to the raw road raster before the
   surface is inferred, so that the sensor's blind ring does not split a junction's surface.
 
+* Ground the sensor saw as another class is not paved (``cfg.lidar.veto_labels``, beyond the
+  paper): after the closing, a pixel around which the points of those labels (parking, sidewalk,
+  other ground, terrain) outnumber the road points leaves the surface (:func:`ground_veto`). The
+  closing and the hole filling are for ground nobody saw; between the blobs of a forecourt that
+  the segmentation reads as road they would pave an apron the opening cannot remove, whose
+  centreline is a side road OSM does not have.
 * Holes of the closed surface smaller than ``cfg.lidar.hole_area_m2`` (cars, occlusion shadows)
   are filled before the opening: the centreline would otherwise loop around each one, and each
   loop makes two false branch points.
@@ -114,6 +120,40 @@ def rasterize(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
     return img.reshape(m, m)
 
 
+@numba.njit(cache=True)
+def _count(xy: np.ndarray, m: int, resolution: float, counts: np.ndarray) -> None:  # pragma: no cover
+    """Add 1 to the flat (M * M,) int32 ``counts`` at the pixel of every point of ``xy`` (N, 2)."""
+    for i in range(xy.shape[0]):
+        k = _pixel_index(xy[i, 0], xy[i, 1], m, resolution)
+        if k >= 0:
+            counts[k] += 1
+
+
+def point_counts(xy: np.ndarray, m: int, resolution: float) -> np.ndarray:
+    """(N, 2) metric points of an imprint's frame -> (M, M) int32: the points on each pixel."""
+    counts = np.zeros(m * m, dtype=np.int32)
+    if len(xy):
+        _count(_as_points(xy), m, resolution, counts)
+    return counts.reshape(m, m)
+
+
+VETO_BOX_M = 0.5
+"""The road and the vetoing points are counted over a box of about this side around each pixel
+(3 pixels at 0.16 m): a single pixel holds a handful of points of one keyframe, too few to outvote."""
+
+
+def ground_veto(road_counts: np.ndarray, ground_counts: np.ndarray, resolution: float) -> np.ndarray:
+    """(M, M) bool: the pixels around which the points of the ground of another class than road
+    (``ground_counts``, (M, M) int32 per pixel, :func:`point_counts`) outnumber the road points
+    (``road_counts``), both summed over a box of :data:`VETO_BOX_M`. A driveway or forecourt is
+    parking, which the segmentation takes for road in blobs: the closing paves the ground between
+    the blobs, which the sensor saw as parking."""
+    side = max(1, metres_to_pixels(VETO_BOX_M, resolution) | 1)
+    road = cv2.boxFilter(road_counts, cv2.CV_32F, (side, side), normalize=False)
+    ground = cv2.boxFilter(ground_counts, cv2.CV_32F, (side, side), normalize=False)
+    return ground > road
+
+
 def disk(radius_px: int) -> np.ndarray:
     """A (2r+1, 2r+1) uint8 disk structuring element."""
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
@@ -145,9 +185,14 @@ def fill_small_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
     return out
 
 
-def road_surface(raw_road: np.ndarray, cfg: Config) -> np.ndarray:
-    """The road surface from the raw road raster: closing, small-hole filling, opening (disk
-    radii ``cfg.lidar.closing_radius_m`` / ``opening_radius_m`` in metres). (M, M) bool."""
+def road_surface(raw_road: np.ndarray, cfg: Config, veto: np.ndarray | None = None) -> np.ndarray:
+    """The road surface from the raw road raster: closing, the ``veto`` (M, M) bool pixels taken
+    out (:func:`ground_veto`; ``None``: none), small-hole filling, opening (disk radii
+    ``cfg.lidar.closing_radius_m`` / ``opening_radius_m`` in metres). (M, M) bool.
+
+    The veto comes before the hole filling, so that a vetoed blob inside the road (road the
+    segmentation took for sidewalk) is filled again like any small hole, while vetoed ground
+    open to the outside (a driveway between blobs of misread road) stays out."""
     res = cfg.image.resolution
     rc = metres_to_pixels(cfg.lidar.closing_radius_m, res)
     ro = metres_to_pixels(cfg.lidar.opening_radius_m, res)
@@ -163,6 +208,8 @@ def road_surface(raw_road: np.ndarray, cfg: Config) -> np.ndarray:
     img = raw_road[box].astype(np.uint8)
     if rc > 0:
         img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, disk(rc))
+    if veto is not None:
+        img[veto[box]] = 0
     img = fill_small_holes(img, cfg.lidar.hole_area_m2 / res**2)
     if ro > 0:
         img = cv2.morphologyEx(img, cv2.MORPH_OPEN, disk(ro))
@@ -489,11 +536,17 @@ def footprint_mask(
 def make_imprints(cloud: Cloud, cfg: Config) -> LidarImprints:
     """All imprints of an accumulated cloud (Sec. III-B1, III-B3)."""
     m, res = cfg.image.pixels, cfg.image.resolution
-    raw = rasterize(cloud.road, m, res)
+    veto = None
+    if cfg.lidar.veto_labels and cloud.ground is not None and len(cloud.ground):
+        road_counts = point_counts(cloud.road, m, res)
+        raw = road_counts > 0  # rasterize's image, from the counts the veto needs anyway
+        veto = ground_veto(road_counts, point_counts(cloud.ground, m, res), res)
+    else:
+        raw = rasterize(cloud.road, m, res)
     footprint = None
     if cfg.lidar.fill_footprint and (cloud.free_space is not None or cloud.path_xy is not None):
         footprint = footprint_mask(cloud.free_space, cloud.path_xy, m, res, cfg.lidar.vehicle_half_width_m)
-    surface = road_surface(raw if footprint is None else raw | footprint, cfg)
+    surface = road_surface(raw if footprint is None else raw | footprint, cfg, veto)
     return LidarImprints(
         raw_road=raw,
         surface=surface,
