@@ -334,8 +334,9 @@ def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> 
     assert float(lines["position_error_m"]) < 1.5
     assert lines["accepted"].startswith("yes")
     # Geometric verification (match.verify_geometry): the real window's centreline and building
-    # points fit the map at the junction's implied pose (0.79 of them) far better than at any other
-    # candidate's (0.42), so the fix passes verify_min_share and verify_margin.
+    # points fit the map at the junction's implied pose (0.70 of them, from the keypoint of best
+    # rough fit; one registration per intersection) far better than at any other intersection's
+    # (0.45), so the fix passes verify_min_share and verify_margin.
     fit = float(lines["accepted"].split("fit ")[1].split()[0])
     assert fit >= 0.7
     assert picture.is_file()

@@ -22,6 +22,7 @@ from interkey.verify_geometry import (
     fit_order,
     geometric_decision,
     kept_descriptor_fix,
+    registration_picks,
     rough_fits,
 )
 
@@ -234,3 +235,38 @@ def test_geometric_decision(fits: tuple, nodes: tuple[int, ...], expected: bool)
     )
     assert geometric_decision(cands, 50, MATCH) is expected
     assert not geometric_decision((), 50, MATCH)
+
+
+def test_registration_picks_one_candidate_per_intersection_in_rough_fit_order() -> None:
+    rough = np.array([0.5, 0.9, 0.8, 0.9, 0.6, 0.7])
+    nodes = [3, 1, 1, 2, None, None]
+    # by rough fit: positions 1 (node 1), 3 (node 2), 2 (node 1 again: skipped), 5, 4, 0
+    assert registration_picks(rough, nodes, 3) == [1, 3, 5]
+    assert registration_picks(rough, nodes, 10) == [1, 3, 5, 4, 0]  # every intersection once
+    assert registration_picks(rough, nodes, 0) == []
+
+
+def test_a_look_alike_filling_the_registrations_still_meets_a_rival() -> None:
+    """A repeated block: B (300 m on) has A's houses, and the descriptor's pool holds three
+    keypoints of B (its orientation turned by the refinement's small turns) before A. With two
+    registrations, one intersection's keypoints alone would take both and leave no rival fit, so
+    the margin over "every other intersection tried" would pass on B. One registration per
+    intersection tries A too: both fit, the margin refuses, and the descriptor had refused."""
+    geometry = _map("a")
+    b_poses = [SE2(300.0, 0.0, math.radians(d)) for d in (0.0, 1.5, -1.5)]
+    a_pose = SE2(0.8, -0.6, math.pi / 2 + math.radians(2.0))
+    b_cands = (_candidate(k + 1, 2, 20 + k, p) for k, p in enumerate(b_poses))
+    match = SiteMatch(
+        keypoint=KEYPOINTS[0],
+        keypoints=KEYPOINTS,
+        candidates=(*b_cands, _candidate(4, 1, 30, a_pose)),
+        accepted=False,
+        sources=(0, 0, 0, 1),
+    )
+    verifier = GeometricVerifier(
+        geometry=geometry, register_cfg=REG, match_cfg=MatchConfig(verify_registrations=2), threshold=50
+    )
+    out = verifier(SITE, match, _window_at_a(geometry))
+    tried = {c.node_id for c in out.candidates if c.fit is not None}
+    assert tried == {1, 2}
+    assert not out.accepted

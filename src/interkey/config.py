@@ -391,8 +391,8 @@ class MatchConfig(_Section):
     )  # fmt: skip
     verify_registrations: int = _f(
         4,
-        "geometric verification: candidates registered, those of the pool whose points lie nearest the map "
-        "at their implied pose",
+        "geometric verification: intersections registered, one candidate each: those of the pool whose "
+        "points lie nearest the map at their implied pose",
         min=1,
         max=1000,
     )

@@ -9,7 +9,8 @@ building outlines or they do not; a look-alike 200 m away fits the 288 cells but
 
 So the matcher retrieves a pool of ``match.verify_pool`` candidates; a rough fit at each implied
 pose as it is (:func:`rough_fits`, one nearest-neighbour query) picks the
-``match.verify_registrations`` worth trying, and each of those is tried by the registration
+``match.verify_registrations`` intersections worth trying, one candidate each
+(:func:`registration_picks`), and each of those is tried by the registration
 (:func:`~interkey.track.register.register`, a point-to-line ICP from the implied pose, which
 absorbs the metre and the few degrees a fix is off): its *fit* is the share of the window's
 points within ``register.inlier_m`` of the map after it (whatever the registration's own verdict
@@ -83,6 +84,25 @@ def rough_fits(scan: ScanPoints, geometry: MapGeometry, poses: list[SE2], gate_m
     return near / total
 
 
+def registration_picks(rough: np.ndarray, node_ids: list[int | None], registrations: int) -> list[int]:
+    """Candidate positions to register: in order of best ``rough`` fit (the descriptor's order on
+    ties), the first candidate of each intersection (``node_ids``), until ``registrations``
+    intersections are picked. One intersection's keypoints (its branch orientations, each turned
+    by the orientation refinement) often fill the whole top of the pool: registering only them
+    would leave no rival fit, and :func:`geometric_decision`'s margin over "every other
+    intersection tried" would pass on a look-alike that nothing was compared with."""
+    picked: list[int] = []
+    seen: set[int | None] = set()
+    for i in sorted(range(len(rough)), key=lambda i: (-rough[i], i)):
+        if len(picked) == registrations:
+            break
+        if node_ids[i] is not None and node_ids[i] in seen:
+            continue
+        seen.add(node_ids[i])
+        picked.append(i)
+    return picked
+
+
 def candidate_fits(
     site: Site,
     match: SiteMatch,
@@ -91,14 +111,15 @@ def candidate_fits(
     cfg: RegisterConfig,
     registrations: int,
 ) -> list[float | None]:
-    """The fit of each candidate of ``match``, in its order: for the ``registrations`` candidates
-    of best :func:`rough_fits` (gate ``cfg.max_distance_m``; the descriptor's order on ties), the
+    """The fit of each candidate of ``match``, in its order: for the candidates of
+    :func:`registration_picks` (``registrations`` intersections of best :func:`rough_fits`, gate
+    ``cfg.max_distance_m``), the
     share of ``scan``'s points within ``cfg.inlier_m`` of the map after a registration from the
     implied pose (every :data:`FIT_STRIDE`-th point), in [0, 1]; ``None`` for the others (not
     tried)."""
     poses = implied_poses(site, match)
     rough = rough_fits(scan, geometry, poses, cfg.max_distance_m)
-    tried = sorted(range(len(poses)), key=lambda i: (-rough[i], i))[:registrations]
+    tried = registration_picks(rough, [c.node_id for c in match.candidates], registrations)
     fits: list[float | None] = [None] * len(poses)
     half = _every(scan, FIT_STRIDE)
     for i in tried:
