@@ -9,6 +9,7 @@ before this module runs, is beyond any Python program's reach.)
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
@@ -19,12 +20,24 @@ def _terminate(signum: int, frame: object) -> None:
     raise Terminated()
 
 
+def _stop_importing(signum: int, frame: object) -> None:
+    """Ctrl-C or SIGTERM while the command line is imported: one line and exit 130 / 143 at once.
+    Raising there could land in the import system's own callbacks (a module lock's weakref
+    callback), where Python prints the exception as "ignored" with its traceback; nothing has been
+    written yet, so there is nothing to clean up."""
+    os.write(2, b"interrupted\n" if signum == signal.SIGINT else b"terminated\n")
+    os._exit(130 if signum == signal.SIGINT else 143)
+
+
 def main() -> None:
     """Entry point of the ``interkey`` script and of ``python -m interkey``."""
-    signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, _stop_importing)
+    signal.signal(signal.SIGTERM, _stop_importing)
     try:
         from .cli import main as cli_main
 
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _terminate)
         # Inside the same guard: the command line's own set-up, before its handlers take over,
         # is still start-up to the user.
         cli_main()
