@@ -113,10 +113,9 @@ def candidate_fits(
 ) -> list[float | None]:
     """The fit of each candidate of ``match``, in its order: for the candidates of
     :func:`registration_picks` (``registrations`` intersections of best :func:`rough_fits`, gate
-    ``cfg.max_distance_m``), the
-    share of ``scan``'s points within ``cfg.inlier_m`` of the map after a registration from the
-    implied pose (every :data:`FIT_STRIDE`-th point), in [0, 1]; ``None`` for the others (not
-    tried)."""
+    ``cfg.max_distance_m``), the share of ``scan``'s points within ``cfg.inlier_m`` of the map
+    after a registration from the implied pose (every :data:`FIT_STRIDE`-th point), in [0, 1];
+    ``None`` for the others (not tried)."""
     poses = implied_poses(site, match)
     rough = rough_fits(scan, geometry, poses, cfg.max_distance_m)
     tried = registration_picks(rough, [c.node_id for c in match.candidates], registrations)

@@ -149,9 +149,10 @@ def ground_veto(road_counts: np.ndarray, ground_counts: np.ndarray, resolution: 
     parking, which the segmentation takes for road in blobs: the closing paves the ground between
     the blobs, which the sensor saw as parking."""
     side = max(1, metres_to_pixels(VETO_BOX_M, resolution) | 1)
-    road = cv2.boxFilter(road_counts, cv2.CV_32F, (side, side), normalize=False)
-    ground = cv2.boxFilter(ground_counts, cv2.CV_32F, (side, side), normalize=False)
-    return ground > road
+    # One box sum of the difference, not two sums compared: the counts are small integers, which
+    # float32 sums exactly, so the sign is the same.
+    margin = cv2.boxFilter(ground_counts - road_counts, cv2.CV_32F, (side, side), normalize=False)
+    return margin > 0
 
 
 def disk(radius_px: int) -> np.ndarray:
