@@ -9,7 +9,9 @@ junction in 1 m steps, so every 5th frame is a keyframe; the windows are process
 so the keyframe cache is warm and one new scan enters per window (the steady state).
 
 Run: ``.venv/bin/python -m benchmarks.bench_lidar [--windows N]``. Prints the median time per
-stage in milliseconds on one core (numba and OpenCV are pinned to one thread).
+stage in milliseconds on one core (numba and OpenCV are pinned to one thread); in parentheses the
+libraries our own kernels replace, on the same images (skimage's thinning, OpenCV's closing and
+opening), not counted in the total.
 """
 
 from __future__ import annotations
@@ -31,8 +33,9 @@ from interkey.config import Config
 from interkey.datasets.kitti import KittiSequence
 from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect
-from interkey.lidar.imprint import LidarImprints, prune_spurs, rasterize, road_surface, thin
+from interkey.lidar.imprint import LidarImprints, bounding_box, prune_spurs, rasterize, road_surface, thin
 from interkey.lidar.keyframes import select_keyframes, windows
+from interkey.lidar.morphology import disk
 
 SENSOR_HEIGHT = 1.73
 ROAD_HALF = 4.0
@@ -97,6 +100,16 @@ def _ms(t0: float) -> float:
     return (time.perf_counter() - t0) * 1e3
 
 
+def _opencv_close_open(raw: np.ndarray, cfg: Config) -> np.ndarray:
+    """The surface's closing and opening by ``cv2.morphologyEx`` on the same crop as
+    :func:`road_surface` (which gets the same pixels from :mod:`interkey.lidar.morphology`)."""
+    res = cfg.image.resolution
+    rc, ro = round(cfg.lidar.closing_radius_m / res), round(cfg.lidar.opening_radius_m / res)
+    box = bounding_box(raw, 2 * max(rc, ro) + 2)
+    img = cv2.morphologyEx(raw[box].astype(np.uint8), cv2.MORPH_CLOSE, disk(rc))
+    return cv2.morphologyEx(img, cv2.MORPH_OPEN, disk(ro))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--windows", type=int, default=20, help="windows timed after warm-up")
@@ -132,6 +145,9 @@ def main() -> None:
             t = time.perf_counter()
             surface = road_surface(raw, cfg)
             times.setdefault("close/fill/open", []).append(_ms(t))
+            t = time.perf_counter()
+            _opencv_close_open(raw, cfg)
+            times.setdefault("(OpenCV closing + opening, not used)", []).append(_ms(t))
             t = time.perf_counter()
             sk = thin(surface)
             times.setdefault("skeletonize (thin)", []).append(_ms(t))

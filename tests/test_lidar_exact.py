@@ -31,7 +31,6 @@ from interkey.lidar.imprint import (
     _GUO_HALL,
     _guo_hall,
     crossing_numbers,
-    disk,
     fill_small_holes,
     footprint_mask,
     persistent_pixels,
@@ -42,6 +41,7 @@ from interkey.lidar.imprint import (
     thin,
 )
 from interkey.lidar.keyframes import Window
+from interkey.lidar.morphology import disk
 from interkey.types import Scan
 
 

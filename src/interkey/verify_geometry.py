@@ -8,7 +8,7 @@ the true one is then second or fifth among the top-N. Each candidate implies a v
 building outlines or they do not; a look-alike 200 m away fits the 288 cells but not the metres.
 
 So the matcher retrieves a pool of ``match.verify_pool`` candidates; a rough fit at each implied
-pose as it is (:func:`rough_fits`, one nearest-neighbour query) picks the
+pose as it is (:func:`rough_fits`, one compiled pass) picks the
 ``match.verify_registrations`` intersections worth trying, one candidate each
 (:func:`registration_picks`), and each of those is tried by the registration
 (:func:`~interkey.track.register.register`, a point-to-line ICP from the implied pose, which
@@ -37,6 +37,7 @@ from .geo import SE2
 from .localize import georeference
 from .match import Candidate, SiteMatch
 from .methods import DescriptorMethod, decision_threshold
+from .track.nearest import near_counts
 from .track.register import MapGeometry, ScanPoints, register
 from .types import Site
 
@@ -69,18 +70,18 @@ def _every(scan: ScanPoints, stride: int) -> ScanPoints:
 def rough_fits(scan: ScanPoints, geometry: MapGeometry, poses: list[SE2], gate_m: float) -> np.ndarray:
     """(P,) float64: for each pose ``T_G_Lc`` of ``poses``, the share of ``scan``'s points (every
     :data:`ROUGH_STRIDE`-th of each class) within ``gate_m`` of the map's lines of their class at
-    that pose as it is (no alignment); it chooses the candidates worth registering. One
-    nearest-neighbour query per class over the points of every pose at once."""
+    that pose as it is (no alignment); it chooses the candidates worth registering. One compiled
+    call per class over the points of every pose."""
     few = _every(scan, ROUGH_STRIDE)
     total = len(few.road) + len(few.building)
     near = np.zeros(len(poses))
     if total == 0 or not poses:
         return near
+    xyyaw = np.array([(T.x, T.y, T.yaw) for T in poses], dtype=np.float64)
     for pts, lines in ((few.road, geometry.roads), (few.building, geometry.buildings)):
         if len(pts) and len(lines):
-            moved = np.concatenate([T.apply(pts) for T in poses])
-            dist, _ = lines.tree.query(moved, distance_upper_bound=gate_m)
-            near += np.isfinite(dist).reshape(len(poses), len(pts)).sum(axis=1)
+            idx = lines.index
+            near += near_counts(np.asarray(pts, np.float64), xyyaw, gate_m**2, idx.rings(gate_m), idx.arrays)
     return near / total
 
 

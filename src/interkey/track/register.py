@@ -23,7 +23,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..config import RegisterConfig, RoadsConfig
 from ..geo import SE2, pixel_centres_to_metric
@@ -31,18 +30,20 @@ from ..lidar.imprint import pixels
 from ..osm.graph import drivable_graph
 from ..types import MapData
 from .filter import correction_about
+from .nearest import CellIndex, normal_equations, residuals
 
 
 @dataclass(frozen=True)
 class LineSamples:
     """Points sampled along line segments, with the unit normal of their segment.
 
-    * ``xy`` (P, 2) float64 metres, frame G; ``normal`` (P, 2) float64 unit vectors; ``tree`` a
-      k-d tree over ``xy``."""
+    * ``xy`` (P, 2) float64 metres, frame G; ``normal`` (P, 2) float64 unit vectors; ``index``
+      the cells of ``xy`` (:class:`~interkey.track.nearest.CellIndex`: the nearest sample within a
+      gate)."""
 
     xy: np.ndarray
     normal: np.ndarray
-    tree: cKDTree
+    index: CellIndex
 
     @staticmethod
     def from_segments(a: np.ndarray, b: np.ndarray, step_m: float) -> LineSamples:
@@ -64,7 +65,7 @@ class LineSamples:
         if len(xy) == 0:
             xy = np.zeros((0, 2))
             normal = np.zeros((0, 2))
-        return LineSamples(xy, normal, cKDTree(xy if len(xy) else np.full((1, 2), 1e15)))
+        return LineSamples(xy, normal, CellIndex.build(xy))
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -201,14 +202,20 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
         for pts0, lines, weight in classes:
             if len(pts0) == 0 or len(lines) == 0:
                 continue
-            p, n, r = _paired(pts0, lines, delta, centre, gate)
-            if len(r) == 0:
-                continue
-            lever = p - centre
-            J = np.column_stack((n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]))
-            w = weight / (1.0 + (r / cfg.robust_m) ** 2)
-            H += (J * w[:, None]).T @ J
-            g += (J * w[:, None]).T @ r
+            # One compiled call moves the points, pairs them and sums the normal equations: the
+            # work per call is a few hundred points, and a tree query's fixed cost was most of it.
+            H_c, g_c, _ = normal_equations(
+                pts0,
+                *_motion(delta, centre),
+                lines.normal,
+                gate * gate,
+                lines.index.rings(gate),
+                cfg.robust_m,
+                weight,
+                lines.index.arrays,
+            )
+            H += H_c
+            g += g_c
         if not np.isfinite(H).all() or np.trace(H) <= 0:
             return dataclasses.replace(fail, reason="no correspondences")
         # Levenberg damping keeps an unconstrained direction (a straight street) where it is.
@@ -233,32 +240,33 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
     )
 
 
-def _moved(pts: np.ndarray, delta: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """(n, 2) points turned by ``delta[2]`` about ``centre`` and shifted by ``delta[:2]``."""
-    c, s = math.cos(delta[2]), math.sin(delta[2])
-    d = pts - centre
-    return np.column_stack((c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1])) + centre + delta[:2]
-
-
-def _paired(
-    pts0: np.ndarray, lines: LineSamples, delta: np.ndarray, centre: np.ndarray, gate: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The points of ``pts0`` (n, 2) (frame G, before ``delta``) that have a map sample within
-    ``gate`` metres after ``delta``: their moved positions (k, 2), their samples' normals (k, 2)
-    and the residuals along them (k,), metres."""
-    pts = _moved(pts0, delta, centre)
-    dist, idx = lines.tree.query(pts, distance_upper_bound=gate)
-    hit = np.isfinite(dist)
-    p, n = pts[hit], lines.normal[idx[hit]]
-    return p, n, np.einsum("ij,ij->i", n, p - lines.xy[idx[hit]])
+def _motion(delta: np.ndarray, centre: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """``delta`` (dx, dy, dyaw) about ``centre`` (2,) as the kernels of :mod:`.nearest` take it:
+    (cos, sin, dx, dy, centre x, centre y)."""
+    return (
+        math.cos(delta[2]),
+        math.sin(delta[2]),
+        float(delta[0]),
+        float(delta[1]),
+        float(centre[0]),
+        float(centre[1]),
+    )
 
 
 def _residuals(
     classes: list[tuple[np.ndarray, LineSamples, float]], delta: np.ndarray, centre: np.ndarray, gate: float
 ) -> tuple[int, float]:
     """Inlier count and RMS of the point-to-line residuals within ``gate`` after ``delta``."""
-    res = [
-        _paired(pts0, lines, delta, centre, gate)[2] for pts0, lines, _ in classes if len(pts0) and len(lines)
-    ]
-    r = np.concatenate(res) if res else np.zeros(0)
-    return len(r), float(np.sqrt(np.mean(r**2))) if len(r) else math.nan
+    n, ss = 0, 0.0
+    for pts0, lines, _ in classes:
+        if len(pts0) and len(lines):
+            k, s = residuals(
+                pts0,
+                *_motion(delta, centre),
+                lines.normal,
+                gate * gate,
+                lines.index.rings(gate),
+                lines.index.arrays,
+            )
+            n, ss = n + k, ss + s
+    return n, math.sqrt(ss / n) if n else math.nan
