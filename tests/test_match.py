@@ -307,3 +307,31 @@ def test_scan_context_refinement_finds_a_turn_below_one_sector():
     assert refined.candidates[0].distance <= plain.candidates[0].distance / 2
     # +3 and -3 degrees (then one sector more) tie; the first turn wins.
     assert refined.keypoint.pose.yaw == pytest.approx(math.radians(3.0))
+
+
+def test_distinct_top_n_ranks_each_intersection_at_its_best_keypoint() -> None:
+    """Three keypoints per intersection (its branch orientations): the distinct top-N is the
+    N intersections of smallest best distance, each at its best keypoint, in that order."""
+    rng = np.random.default_rng(7)
+    bits = rng.integers(0, 256, (60, 36), dtype=np.uint8)
+    node = np.arange(60) // 3 + 100
+    q = bits[5].copy()
+    q[0] ^= 1
+    bits[3], bits[4] = q, bits[5]  # intersection 101 holds the three nearest keypoints
+    bits[4, 1] ^= 3
+    base = _db(bits)
+    db = dataclasses.replace(base, node_id=node.astype(np.int64))
+    m = Matcher(db)
+    assert m.keypoints_per_intersection == 3
+    plain = m.query(q, top_n=4)
+    assert [c.node_id for c in plain[:3]] == [101, 101, 101]
+    cands, which = m.query_keypoints(q[None, :], top_n=4, distinct=True)
+    d = np.bitwise_count(bits ^ q).sum(axis=1)
+    best_row = {n: min(np.flatnonzero(node == n), key=lambda i: (d[i], i)) for n in np.unique(node)}
+    want = sorted(best_row.values(), key=lambda i: (d[i], i))[:4]
+    assert [c.index for c in cands] == want
+    assert cands[0].index == 3 and cands[0].distance == 0
+    assert len({c.node_id for c in cands}) == 4 and [c.rank for c in cands] == [1, 2, 3, 4]
+    assert len(which) == 4
+    # Fewer intersections than N: every one once.
+    assert len(m.query_keypoints(q[None, :], top_n=50, distinct=True)[0]) == 20

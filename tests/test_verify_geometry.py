@@ -270,3 +270,37 @@ def test_a_look_alike_filling_the_registrations_still_meets_a_rival() -> None:
     tried = {c.node_id for c in out.candidates if c.fit is not None}
     assert tried == {1, 2}
     assert not out.accepted
+
+
+def test_the_cut_keeps_one_candidate_per_intersection() -> None:
+    """The pool holds an intersection's every keypoint; the top-N lists distinct intersections,
+    each where its best keypoint ranks (match.distinct_candidates), or every keypoint without."""
+    geometry = _map("b")
+    # Twelve keypoints in a field, three of each of four intersections (10, 11, 12, 13).
+    far = [_candidate(3 + k, 10 + k // 3, 25 + k, SE2(1000.0 + 50 * k, 400.0, 0.0)) for k in range(12)]
+    q = _query()
+    match = SiteMatch(
+        keypoint=q.keypoint,
+        keypoints=q.keypoints,
+        candidates=(*far, *q.candidates),
+        sources=(0,) * 12 + (0, 1),
+    )
+
+    def verified(distinct: bool) -> SiteMatch:
+        cfg = MatchConfig(verify_registrations=2, top_n=5, distinct_candidates=distinct)
+        return GeometricVerifier(geometry=geometry, register_cfg=REG, match_cfg=cfg, threshold=50)(
+            SITE, match, _window_at_a(geometry)
+        )
+
+    out = verified(True)
+    assert [c.node_id for c in out.candidates] == [1, 2, 10, 11, 12]
+    assert [c.distance for c in out.candidates[2:]] == [25, 28, 31]  # each intersection's best
+    assert [c.rank for c in out.candidates] == [1, 2, 3, 4, 5]
+    assert out.accepted
+    assert [c.node_id for c in verified(False).candidates] == [1, 2, 10, 10, 10]
+    # Without points the descriptor's order is only cut, distinct alike.
+    unverified = GeometricVerifier(
+        geometry=geometry, register_cfg=REG, match_cfg=MatchConfig(top_n=3), threshold=50
+    )(SITE, match, None)
+    assert [c.node_id for c in unverified.candidates] == [10, 11, 12]
+    assert unverified.sources == (0, 0, 0)

@@ -347,6 +347,12 @@ class MatchConfig(_Section):
         max=100000,
     )
     top_n: int = _f(10, "candidates returned per query", min=1, max=1000)
+    distinct_candidates: bool = _f(
+        True,
+        "the top-N lists distinct intersections, each at its best-ranked keypoint (beyond the paper: the "
+        "database holds a keypoint per branch orientation of an intersection, and without it one "
+        "intersection can fill several of the N places; false: every keypoint counts, as retrieved)",
+    )
     prior_radius_m: float | None = _f(
         None, "only map keypoints within this distance of a rough prior position (null: all)", min=0.0
     )
@@ -799,6 +805,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "yaw_search_deg": 0.0,
         "ratio": None,
         "verify_geometry": False,
+        "distinct_candidates": False,
     },
     "localize": {"min_agreeing": 1},
     "register": {"enabled": False},

@@ -28,9 +28,9 @@ searches).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import partial
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -106,6 +106,20 @@ def distinctive(cands: tuple[Candidate, ...], ratio: float | None) -> bool:
         return True
     others = [c.distance for c in cands[1:] if c.node_id != cands[0].node_id]
     return not others or cands[0].distance <= ratio * min(others)
+
+
+def first_per_intersection(node_ids: Sequence[int | None], n: int) -> list[int]:
+    """Positions of the first of each intersection in ``node_ids`` (candidates best first), the
+    first ``n`` of them: a top-N of distinct intersections, each at its best-ranked keypoint."""
+    seen: set[int | None] = set()
+    out: list[int] = []
+    for i, node in enumerate(node_ids):
+        if len(out) == n:
+            break
+        if node not in seen:
+            seen.add(node)
+            out.append(i)
+    return out
 
 
 def yaw_turns(cfg: MatchConfig) -> tuple[float, ...]:
@@ -187,11 +201,15 @@ class Matcher:
         top_n: int = 10,
         prior_xy: np.ndarray | None = None,
         prior_radius_m: float | None = None,
+        distinct: bool = False,
     ) -> tuple[list[Candidate], np.ndarray]:
         """The top-N over several query keypoints (rows of ``bits`` (K, nbytes) uint8, e.g. one
         per branch orientation) in one pass: every database row once, at its smallest distance to
         any of them; and (len,) int64 the query keypoint that gave each candidate (the first one
-        on ties). Options as :meth:`query`."""
+        on ties). With ``distinct``, N distinct intersections, each at its best keypoint (the
+        database rows of the best ``top_n`` times the most keypoints of one intersection are
+        ranked, which holds N intersections whenever the database has them). Other options as
+        :meth:`query`."""
         if top_n < 1:
             raise InterkeyError(f"top_n must be at least 1, got {top_n}")
         q = np.asarray(bits, dtype=np.uint8)
@@ -205,15 +223,26 @@ class Matcher:
         if self._ring_key:
             rows = self._preselect(q, rows)
         flat = np.concatenate(variants)
+        k = top_n * self.keypoints_per_intersection if distinct else top_n
         if rows is None:
-            idx, dist, var = self._search.topk(flat, top_n)
+            idx, dist, var = self._search.topk(flat, k)
         else:
-            idx, dist, var = self._search.topk_rows(flat, top_n, rows)
+            idx, dist, var = self._search.topk_rows(flat, k, rows)
+        if distinct:
+            keep = first_per_intersection(self.db.node_id[idx].tolist(), top_n)
+            idx, dist, var = idx[keep], dist[keep], var[keep]
         cands = [
             self._candidate(rank, int(i), int(d), int(v) % per)
             for rank, (i, d, v) in enumerate(zip(idx, dist, var, strict=True), start=1)
         ]
         return cands, var // per
+
+    @cached_property
+    def keypoints_per_intersection(self) -> int:
+        """The most database keypoints of one intersection (at least 1)."""
+        if len(self.db.node_id) == 0:
+            return 1
+        return int(np.unique(np.asarray(self.db.node_id), return_counts=True)[1].max())
 
     def query_batch(
         self,
@@ -275,7 +304,11 @@ class Matcher:
             return SiteMatch(reason=desc.reason)
         bits = np.stack([kp.bits for kp in desc.keypoints])
         cands, which = self.query_keypoints(
-            bits, top_n=cfg.top_n, prior_xy=prior_xy, prior_radius_m=prior_radius_m
+            bits,
+            top_n=cfg.top_n,
+            prior_xy=prior_xy,
+            prior_radius_m=prior_radius_m,
+            distinct=cfg.distinct_candidates,
         )
         if not cands:
             return SiteMatch(

@@ -199,7 +199,10 @@ def _site_matcher(
     if verifier is None:
         plain = matcher.site_matcher(cfg, prior_xy=prior_xy)
         return lambda site, _scan: plain(site)
-    pooled = matcher.site_matcher(dataclasses.replace(cfg, top_n=verifier.pool), prior_xy=prior_xy)
+    # The pool keeps every keypoint: an intersection's other orientations imply other poses, and
+    # the verifier registers the one of best rough fit; it makes the top-N distinct itself.
+    pooled_cfg = dataclasses.replace(cfg, top_n=verifier.pool, distinct_candidates=False)
+    pooled = matcher.site_matcher(pooled_cfg, prior_xy=prior_xy)
     return lambda site, scan: verifier(site, pooled(site), scan)
 
 

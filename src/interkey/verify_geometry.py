@@ -35,7 +35,7 @@ import numpy as np
 from .config import Config, MatchConfig, RegisterConfig
 from .geo import SE2
 from .localize import georeference
-from .match import Candidate, SiteMatch
+from .match import Candidate, SiteMatch, first_per_intersection
 from .methods import DescriptorMethod, decision_threshold
 from .track.nearest import near_counts
 from .track.register import MapGeometry, ScanPoints, register
@@ -177,15 +177,14 @@ class GeometricVerifier:
 
     def __call__(self, site: Site, match: SiteMatch, scan: ScanPoints | None) -> SiteMatch:
         """``match`` re-ranked by fit (each candidate with its :attr:`~interkey.match.Candidate.fit`)
-        and cut to ``match.top_n``, ranks renumbered, the keypoint that retrieved the new best its
-        keypoint, and the geometric decision; without points or candidates only cut to
-        ``match.top_n``."""
-        top_n = self.match_cfg.top_n
+        and cut to ``match.top_n`` (distinct intersections with ``match.distinct_candidates``: the
+        pool keeps every keypoint), ranks renumbered, the keypoint that retrieved the new best its
+        keypoint, and the geometric decision; without points or candidates only cut so."""
         if scan is None or not match.candidates:
-            return _cut(match, top_n)
+            return _cut(match, self.match_cfg)
         registrations = self.match_cfg.verify_registrations
         fits = candidate_fits(site, match, scan, self.geometry, self.register_cfg, registrations)
-        order = fit_order(fits)[:top_n]
+        order = _top(fit_order(fits), match.candidates, self.match_cfg)
         cands = tuple(
             dataclasses.replace(match.candidates[i], rank=rank, fit=fits[i])
             for rank, i in enumerate(order, start=1)
@@ -201,11 +200,28 @@ class GeometricVerifier:
         )
 
 
-def _cut(match: SiteMatch, top_n: int) -> SiteMatch:
-    """``match`` with its first ``top_n`` candidates (itself when it has no more)."""
-    if len(match.candidates) <= top_n:
+def _top(order: list[int], cands: tuple[Candidate, ...], cfg: MatchConfig) -> list[int]:
+    """The first ``cfg.top_n`` of the candidate positions ``order`` (best first); with
+    ``cfg.distinct_candidates`` the first of each intersection only."""
+    if not cfg.distinct_candidates:
+        return order[: cfg.top_n]
+    keep = first_per_intersection([cands[i].node_id for i in order], cfg.top_n)
+    return [order[k] for k in keep]
+
+
+def _cut(match: SiteMatch, cfg: MatchConfig) -> SiteMatch:
+    """``match`` with its first ``cfg.top_n`` candidates (distinct intersections with
+    ``cfg.distinct_candidates``); itself when nothing is cut."""
+    keep = _top(list(range(len(match.candidates))), match.candidates, cfg)
+    if len(keep) == len(match.candidates):
         return match
-    return dataclasses.replace(match, candidates=match.candidates[:top_n], sources=match.sources[:top_n])
+    return dataclasses.replace(
+        match,
+        candidates=tuple(
+            dataclasses.replace(match.candidates[i], rank=rank) for rank, i in enumerate(keep, start=1)
+        ),
+        sources=tuple(match.sources[i] for i in keep),
+    )
 
 
 def verifier_for(
