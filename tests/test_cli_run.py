@@ -323,6 +323,7 @@ def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> 
     code, out, err = run_cli_capture(args, capsys)
     assert code == 0, err
     lines = _key_lines(out)
+    table = [line.split() for line in out.splitlines() if line.startswith("  ")]
     assert "using the ground truth as odometry" in lines["odometry"]
     x, y = (float(v.split()[1]) for v in lines["detected"].split(",")[:2])
     assert np.hypot(x, y) < 5.0
@@ -336,9 +337,11 @@ def test_query_on_the_real_frames(shared_data: Path, tmp_path: Path, capsys) -> 
     # Geometric verification (match.verify_geometry): the real window's centreline and building
     # points fit the map at the junction's implied pose (0.70 of them, from the keypoint of best
     # rough fit; one registration per intersection) far better than at any other intersection's
-    # (0.45), so the fix passes verify_min_share and verify_margin.
+    # (0.45 at rank 2), so the fix passes verify_min_share (0.5) and verify_margin (0.2) with room.
     fit = float(lines["accepted"].split("fit ")[1].split()[0])
-    assert fit >= 0.7
+    fits = [float(row[-1]) for row in table if row[0].isdigit() and row[-1] != "-"]
+    assert fits[0] == pytest.approx(fit, abs=0.005) and fit >= 0.65
+    assert fit - max(fits[1:]) >= 0.2
     assert picture.is_file()
 
 

@@ -192,16 +192,25 @@ def test_the_rough_fit_is_the_share_of_points_within_the_gate_at_each_pose() -> 
     assert rough_fits(empty, geometry, [TRUE_T_G_LC], REG.max_distance_m).tolist() == [0.0]
 
 
-def test_only_the_candidates_nearest_the_map_are_registered_and_the_pool_is_cut_to_top_n() -> None:
-    geometry = _map("b")
-    far = [_candidate(3 + k, 10 + k, 25, SE2(1000.0 + 50 * k, 400.0, 0.0)) for k in range(12)]
+def _behind_a_field(nodes: list[int], distances: list[int]) -> SiteMatch:
+    """The query's two candidates A and B (:func:`_query`) ranked after twelve keypoints of
+    intersections ``nodes`` at ``distances`` bits, whose implied poses lie in a field far off."""
+    far = [
+        _candidate(3 + k, n, d, SE2(1000.0 + 50 * k, 400.0, 0.0))
+        for k, (n, d) in enumerate(zip(nodes, distances, strict=True))
+    ]
     q = _query()
-    match = SiteMatch(
+    return SiteMatch(
         keypoint=q.keypoint,
         keypoints=q.keypoints,
         candidates=(*far, *q.candidates),
-        sources=(0,) * 12 + (0, 1),
+        sources=(0,) * len(far) + (0, 1),
     )
+
+
+def test_only_the_candidates_nearest_the_map_are_registered_and_the_pool_is_cut_to_top_n() -> None:
+    geometry = _map("b")
+    match = _behind_a_field([10 + k for k in range(12)], [25] * 12)
     verifier = GeometricVerifier(
         geometry=geometry,
         register_cfg=REG,
@@ -277,14 +286,7 @@ def test_the_cut_keeps_one_candidate_per_intersection() -> None:
     each where its best keypoint ranks (match.distinct_candidates), or every keypoint without."""
     geometry = _map("b")
     # Twelve keypoints in a field, three of each of four intersections (10, 11, 12, 13).
-    far = [_candidate(3 + k, 10 + k // 3, 25 + k, SE2(1000.0 + 50 * k, 400.0, 0.0)) for k in range(12)]
-    q = _query()
-    match = SiteMatch(
-        keypoint=q.keypoint,
-        keypoints=q.keypoints,
-        candidates=(*far, *q.candidates),
-        sources=(0,) * 12 + (0, 1),
-    )
+    match = _behind_a_field([10 + k // 3 for k in range(12)], [25 + k for k in range(12)])
 
     def verified(distinct: bool) -> SiteMatch:
         cfg = MatchConfig(verify_registrations=2, top_n=5, distinct_candidates=distinct)
