@@ -89,7 +89,7 @@ def test_normal_equations_and_residuals_are_the_numpy_sums() -> None:
     pts0 = xy[rng.integers(0, 300, 120)] + rng.normal(0, 1.5, (120, 2))
     delta, centre, gate, robust, weight = np.array([0.4, -0.3, 0.02]), np.array([3.0, -2.0]), 2.5, 0.5, 0.7
     H, g, k = normal_equations(
-        pts0, *_motion(delta, centre), normal, gate**2, idx.rings(gate), robust, weight, idx.arrays
+        pts0, _motion(delta, centre), normal, gate**2, idx.rings(gate), robust, weight, idx.arrays
     )
     # The same terms in numpy, from the same pairs.
     c, s = math.cos(delta[2]), math.sin(delta[2])
@@ -105,7 +105,7 @@ def test_normal_equations_and_residuals_are_the_numpy_sums() -> None:
     assert k == hit.sum() > 20
     np.testing.assert_allclose(H, (J * w[:, None]).T @ J, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(g, (J * w[:, None]).T @ r, rtol=1e-12, atol=1e-12)
-    k2, ss = residuals(pts0, *_motion(delta, centre), normal, gate**2, idx.rings(gate), idx.arrays)
+    k2, ss = residuals(pts0, _motion(delta, centre), normal, gate**2, idx.rings(gate), idx.arrays)
     assert k2 == k
     np.testing.assert_allclose(ss, np.sum(r**2), rtol=1e-12)
 

@@ -146,15 +146,19 @@ def _first_at_least(keys: np.ndarray, key: int) -> int:  # pragma: no cover - co
     return lo
 
 
+@numba.njit(cache=True, inline="always")
+def _moved(pts0: np.ndarray, i: int, motion: tuple) -> tuple[float, float]:  # pragma: no cover
+    """Point ``i`` of ``pts0`` (n, 2) after ``motion`` = (cos, sin, tx, ty, cx, cy): turned about
+    the centre (cx, cy), then shifted by (tx, ty)."""
+    c, s, tx, ty, cx, cy = motion
+    dx, dy = pts0[i, 0] - cx, pts0[i, 1] - cy
+    return c * dx - s * dy + cx + tx, s * dx + c * dy + cy + ty
+
+
 @numba.njit(cache=True)
 def normal_equations(
     pts0: np.ndarray,
-    c: float,
-    s: float,
-    tx: float,
-    ty: float,
-    cx: float,
-    cy: float,
+    motion: tuple,
     normal: np.ndarray,
     gate2: float,
     rings: int,
@@ -162,20 +166,19 @@ def normal_equations(
     weight: float,
     index: tuple,
 ) -> tuple[np.ndarray, np.ndarray, int]:  # pragma: no cover - compiled
-    """The point-to-line Gauss-Newton terms of points ``pts0`` (n, 2) after the move ``p =
-    R(c, s) (pts0 - centre) + centre + t`` (centre (cx, cy), t (tx, ty)): each point paired with its
-    nearest sample within the gate, residual ``r = normal . (p - sample)``, Jacobian ``J = (n_x,
-    n_y, n_y l_x - n_x l_y)`` with lever ``l = p - centre``, Cauchy weight ``weight / (1 + (r /
+    """The point-to-line Gauss-Newton terms of points ``pts0`` (n, 2) after ``motion`` (cos, sin,
+    tx, ty, cx, cy): ``p = R (pts0 - centre) + centre + t``, each point paired with its nearest
+    sample within the gate, residual ``r = normal . (p - sample)``, Jacobian ``J = (n_x, n_y,
+    n_y l_x - n_x l_y)`` with lever ``l = p - centre``, Cauchy weight ``weight / (1 + (r /
     robust)^2)``. Returns ``H = sum w J^T J`` (3, 3), ``g = sum w J r`` (3,) and the pairs."""
     xy = index[0]
+    cx, cy = motion[4], motion[5]
     H = np.zeros((3, 3))
     g = np.zeros(3)
     k = 0
     J = np.zeros(3)
     for i in range(pts0.shape[0]):
-        dx0, dy0 = pts0[i, 0] - cx, pts0[i, 1] - cy
-        px = c * dx0 - s * dy0 + cx + tx
-        py = s * dx0 + c * dy0 + cy + ty
+        px, py = _moved(pts0, i, motion)
         q = _nearest(px, py, gate2, rings, index)
         if q < 0:
             continue
@@ -194,17 +197,7 @@ def normal_equations(
 
 @numba.njit(cache=True)
 def residuals(
-    pts0: np.ndarray,
-    c: float,
-    s: float,
-    tx: float,
-    ty: float,
-    cx: float,
-    cy: float,
-    normal: np.ndarray,
-    gate2: float,
-    rings: int,
-    index: tuple,
+    pts0: np.ndarray, motion: tuple, normal: np.ndarray, gate2: float, rings: int, index: tuple
 ) -> tuple[int, float]:  # pragma: no cover - compiled
     """The points of ``pts0`` (n, 2), moved as in :func:`normal_equations`, that pair with a
     sample within the gate, and the sum of their squared point-to-line residuals (m^2)."""
@@ -212,9 +205,7 @@ def residuals(
     k = 0
     ss = 0.0
     for i in range(pts0.shape[0]):
-        dx0, dy0 = pts0[i, 0] - cx, pts0[i, 1] - cy
-        px = c * dx0 - s * dy0 + cx + tx
-        py = s * dx0 + c * dy0 + cy + ty
+        px, py = _moved(pts0, i, motion)
         q = _nearest(px, py, gate2, rings, index)
         if q >= 0:
             r = normal[q, 0] * (px - xy[q, 0]) + normal[q, 1] * (py - xy[q, 1])

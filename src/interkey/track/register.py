@@ -206,7 +206,7 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
             # work per call is a few hundred points, and a tree query's fixed cost was most of it.
             H_c, g_c, _ = normal_equations(
                 pts0,
-                *_motion(delta, centre),
+                _motion(delta, centre),
                 lines.normal,
                 gate * gate,
                 lines.index.rings(gate),
@@ -262,7 +262,7 @@ def _residuals(
         if len(pts0) and len(lines):
             k, s = residuals(
                 pts0,
-                *_motion(delta, centre),
+                _motion(delta, centre),
                 lines.normal,
                 gate * gate,
                 lines.index.rings(gate),
