@@ -22,6 +22,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..config import RegisterConfig, RoadsConfig
@@ -193,35 +194,26 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
     fail = Registration(SE2.identity(), np.zeros(3), np.zeros((3, 3)), 0, n_points, math.nan, False)
     if n_points < cfg.min_points:
         return dataclasses.replace(fail, reason=TOO_FEW_POINTS)
-    delta = np.zeros(3)
-    info = np.zeros((3, 3))
     gates = np.geomspace(cfg.max_distance_m, cfg.inlier_m, cfg.iterations)
-    for gate in gates:
-        H = np.zeros((3, 3))
-        g = np.zeros(3)
-        for pts0, lines, weight in classes:
-            if len(pts0) == 0 or len(lines) == 0:
-                continue
-            # One compiled call moves the points, pairs them and sums the normal equations: the
-            # work per call is a few hundred points, and a tree query's fixed cost was most of it.
-            H_c, g_c, _ = normal_equations(
-                pts0,
-                _motion(delta, centre),
-                lines.normal,
-                gate * gate,
-                lines.index.rings(gate),
-                cfg.robust_m,
-                weight,
-                lines.index.arrays,
-            )
-            H += H_c
-            g += g_c
-        if not np.isfinite(H).all() or np.trace(H) <= 0:
-            return dataclasses.replace(fail, reason="no correspondences")
-        # Levenberg damping keeps an unconstrained direction (a straight street) where it is.
-        step = -np.linalg.solve(H + cfg.damping * np.trace(H) / 3.0 * np.eye(3), g)
-        delta = delta + step
-        info = H
+    (road, roads, _), (building, buildings, building_weight) = classes
+    # The whole loop is compiled: its steps are a few hundred points each, and numpy's fixed
+    # cost per call (the pairing, the sums, the 3 x 3 solve) was most of a registration.
+    delta, info, converged = _gauss_newton(
+        road,
+        roads.normal,
+        roads.index.arrays,
+        building,
+        buildings.normal,
+        buildings.index.arrays,
+        float(building_weight),
+        float(centre[0]),
+        float(centre[1]),
+        gates,
+        float(cfg.robust_m),
+        float(cfg.damping),
+    )
+    if not converged:
+        return dataclasses.replace(fail, reason="no correspondences")
     inliers, rms = _residuals(classes, delta, centre, cfg.inlier_m)
     ok = inliers >= cfg.min_points and inliers >= cfg.min_inlier_share * n_points
     shift = float(np.hypot(delta[0], delta[1]))
@@ -238,6 +230,66 @@ def register(scan: ScanPoints, geometry: MapGeometry, T_G_Lc: SE2, cfg: Register
         ok=ok,
         reason=reason,
     )
+
+
+@numba.njit(cache=True)
+def _gauss_newton(
+    road: np.ndarray,
+    road_normal: np.ndarray,
+    road_index: tuple,
+    building: np.ndarray,
+    building_normal: np.ndarray,
+    building_index: tuple,
+    building_weight: float,
+    cx: float,
+    cy: float,
+    gates: np.ndarray,
+    robust: float,
+    damping: float,
+) -> tuple[np.ndarray, np.ndarray, bool]:  # pragma: no cover - compiled
+    """The Gauss-Newton steps of :func:`register`, one per gate of ``gates`` (metres): the road
+    points (n, 2) and building points (m, 2) (frame G, before the correction) paired with the
+    map samples of their class (normals and :attr:`CellIndex.arrays`), the normal equations
+    summed (:func:`~interkey.track.nearest.normal_equations`) and solved with Levenberg damping
+    about the centre (cx, cy). Returns the correction (dx, dy, dyaw), the last step's ``H``
+    (3, 3), and False where a step had no usable pairs (``H`` not finite or of zero trace)."""
+    delta = np.zeros(3)
+    info = np.zeros((3, 3))
+    for gate in gates:
+        motion = (math.cos(delta[2]), math.sin(delta[2]), delta[0], delta[1], cx, cy)
+        H = np.zeros((3, 3))
+        g = np.zeros(3)
+        _add_pairs(H, g, road, road_normal, road_index, motion, gate, robust, 1.0)
+        _add_pairs(H, g, building, building_normal, building_index, motion, gate, robust, building_weight)
+        trace = H[0, 0] + H[1, 1] + H[2, 2]
+        if not np.isfinite(H).all() or trace <= 0:
+            return delta, info, False
+        # Levenberg damping keeps an unconstrained direction (a straight street) where it is.
+        step = -np.linalg.solve(H + damping * trace / 3.0 * np.eye(3), g)
+        delta = delta + step
+        info = H
+    return delta, info, True
+
+
+@numba.njit(cache=True)
+def _add_pairs(
+    H: np.ndarray,
+    g: np.ndarray,
+    pts: np.ndarray,
+    normal: np.ndarray,
+    index: tuple,
+    motion: tuple,
+    gate: float,
+    robust: float,
+    weight: float,
+) -> None:  # pragma: no cover - compiled
+    """Add one class's normal equations within ``gate`` to ``H`` (3, 3) and ``g`` (3,) in place
+    (nothing where the class has no points or no map samples)."""
+    if pts.shape[0] and index[0].shape[0]:
+        rings = max(1, math.ceil(gate / index[1]))  # as CellIndex.rings
+        H_c, g_c, _ = normal_equations(pts, motion, normal, gate * gate, rings, robust, weight, index)
+        H += H_c
+        g += g_c
 
 
 def _motion(delta: np.ndarray, centre: np.ndarray) -> tuple[float, float, float, float, float, float]:
