@@ -64,7 +64,7 @@ def test_localize_writes_the_run_folder(localized: Path, drive: dict[str, Path])
     # fit first; the untried follow in the descriptor's order.
     for q in described:
         tried = [c["fit"] for c in q["candidates"] if c["fit"] is not None]
-        assert 1 <= len(tried) <= 4 and tried == sorted(tried, reverse=True)
+        assert 1 <= len(tried) <= Config().match.verify_registrations and tried == sorted(tried, reverse=True)
         assert all(c["fit"] is not None for c in q["candidates"][: len(tried)])
         untried = [c["distance"] for c in q["candidates"][len(tried) :]]
         assert untried == sorted(untried)

@@ -268,7 +268,7 @@ class BaselinesConfig(_Section):
 
 
 SCAN_CONTEXT_THRESHOLD = 110
-BRISK_THRESHOLD = 141
+BRISK_THRESHOLD = 145
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is not significantly below InterKey's at tau^h = 50
@@ -396,7 +396,7 @@ class MatchConfig(_Section):
         min=1, max=1000,
     )  # fmt: skip
     verify_registrations: int = _f(
-        4,
+        6,
         "geometric verification: intersections registered, one candidate each: those of the pool whose "
         "points lie nearest the map at their implied pose",
         min=1,

@@ -122,6 +122,21 @@ def first_per_intersection(node_ids: Sequence[int | None], n: int) -> list[int]:
     return out
 
 
+def filling(node_ids: Sequence[int | None], head: int, n: int) -> list[int]:
+    """Positions after the first ``head`` of ``node_ids`` (candidates best first) of the first
+    candidate of each intersection not among them, until the first ``head`` and these hold ``n``
+    distinct intersections."""
+    seen = set(node_ids[:head])
+    out: list[int] = []
+    for i in range(head, len(node_ids)):
+        if len(seen) >= n:
+            break
+        if node_ids[i] not in seen:
+            seen.add(node_ids[i])
+            out.append(i)
+    return out
+
+
 def yaw_turns(cfg: MatchConfig) -> tuple[float, ...]:
     """The turns (radians) of a query's orientation refinement: 0 first (it wins ties), then
     +-k/steps of ``cfg.yaw_search_deg`` for k = 1..``cfg.yaw_search_steps``; ``(0.0,)`` when the
@@ -202,14 +217,17 @@ class Matcher:
         prior_xy: np.ndarray | None = None,
         prior_radius_m: float | None = None,
         distinct: bool = False,
+        fill: int = 0,
     ) -> tuple[list[Candidate], np.ndarray]:
         """The top-N over several query keypoints (rows of ``bits`` (K, nbytes) uint8, e.g. one
         per branch orientation) in one pass: every database row once, at its smallest distance to
         any of them; and (len,) int64 the query keypoint that gave each candidate (the first one
         on ties). With ``distinct``, N distinct intersections, each at its best keypoint (the
         database rows of the best ``top_n`` times the most keypoints of one intersection are
-        ranked, which holds N intersections whenever the database has them). Other options as
-        :meth:`query`."""
+        ranked, which holds N intersections whenever the database has them). With ``fill`` (and
+        not ``distinct``) the ``top_n`` keypoints are followed by the best keypoint of each further
+        intersection until ``fill`` intersections are listed (a verification pool that must hold
+        a top-``fill`` of distinct intersections). Other options as :meth:`query`."""
         if top_n < 1:
             raise InterkeyError(f"top_n must be at least 1, got {top_n}")
         q = np.asarray(bits, dtype=np.uint8)
@@ -224,13 +242,20 @@ class Matcher:
             rows = self._preselect(q, rows)
         flat = np.concatenate(variants)
         k = top_n * self.keypoints_per_intersection if distinct else top_n
+        if fill and not distinct:
+            k = max(k, fill * self.keypoints_per_intersection)
         if rows is None:
             idx, dist, var = self._search.topk(flat, k)
         else:
             idx, dist, var = self._search.topk_rows(flat, k, rows)
+        nodes = self.db.node_id[idx].tolist()
         if distinct:
-            keep = first_per_intersection(self.db.node_id[idx].tolist(), top_n)
-            idx, dist, var = idx[keep], dist[keep], var[keep]
+            keep = first_per_intersection(nodes, top_n)
+        else:
+            keep = list(range(min(top_n, len(idx))))
+            if fill:
+                keep += filling(nodes, len(keep), fill)
+        idx, dist, var = idx[keep], dist[keep], var[keep]
         cands = [
             self._candidate(rank, int(i), int(d), int(v) % per)
             for rank, (i, d, v) in enumerate(zip(idx, dist, var, strict=True), start=1)
@@ -265,7 +290,7 @@ class Matcher:
         return map_threads(one, len(q), threads)  # type: ignore[return-value]
 
     def site_matcher(
-        self, cfg: MatchConfig, *, prior_xy: np.ndarray | None = None
+        self, cfg: MatchConfig, *, prior_xy: np.ndarray | None = None, pool: int | None = None
     ) -> Callable[[Site], SiteMatch]:
         """Match one LiDAR site with the options of ``cfg``: described in every branch
         orientation or in the characteristic one only (``cfg.query_orientations``), each also
@@ -273,7 +298,12 @@ class Matcher:
         ``cfg.top_n`` over all of them, and the decision of :func:`decide`.
 
         ``prior_xy`` (2,) metres in G: a rough position (GNSS, cellular); it needs
-        ``cfg.prior_radius_m``, and then only map keypoints within that radius are candidates."""
+        ``cfg.prior_radius_m``, and then only map keypoints within that radius are candidates.
+
+        ``pool``: retrieve that many keypoints instead (a verification pool, every keypoint of an
+        intersection kept), decided on them alone; with ``cfg.distinct_candidates`` they are
+        followed by the best keypoint of further intersections until ``cfg.top_n`` distinct ones
+        are listed, so that the verified top-N is full."""
         if prior_xy is not None and cfg.prior_radius_m is None:
             raise InterkeyError("a prior position needs match.prior_radius_m in the configuration")
         policy: SymmetricPolicy = (
@@ -287,6 +317,7 @@ class Matcher:
             cfg=cfg,
             prior_xy=prior_xy,
             prior_radius_m=radius,
+            pool=pool,
         )
 
     def _match_site(
@@ -298,6 +329,7 @@ class Matcher:
         cfg: MatchConfig,
         prior_xy: np.ndarray | None,
         prior_radius_m: float | None,
+        pool: int | None = None,
     ) -> SiteMatch:
         desc = self.method.describe(site, symmetric_policy=policy, turns=turns)
         if not desc.ok:
@@ -305,10 +337,11 @@ class Matcher:
         bits = np.stack([kp.bits for kp in desc.keypoints])
         cands, which = self.query_keypoints(
             bits,
-            top_n=cfg.top_n,
+            top_n=cfg.top_n if pool is None else pool,
             prior_xy=prior_xy,
             prior_radius_m=prior_radius_m,
-            distinct=cfg.distinct_candidates,
+            distinct=cfg.distinct_candidates and pool is None,
+            fill=cfg.top_n if pool is not None and cfg.distinct_candidates else 0,
         )
         if not cands:
             return SiteMatch(
@@ -316,7 +349,7 @@ class Matcher:
             )
         best = tuple(cands)
         threshold = decision_threshold(self.method, cfg)
-        accepted = decide(best, cfg, threshold=threshold)
+        accepted = decide(best if pool is None else best[:pool], cfg, threshold=threshold)
         kp = desc.keypoints[int(which[0])]
         return SiteMatch(
             keypoint=kp,

@@ -201,8 +201,7 @@ def _site_matcher(
         return lambda site, _scan: plain(site)
     # The pool keeps every keypoint: an intersection's other orientations imply other poses, and
     # the verifier registers the one of best rough fit; it makes the top-N distinct itself.
-    pooled_cfg = dataclasses.replace(cfg, top_n=verifier.pool, distinct_candidates=False)
-    pooled = matcher.site_matcher(pooled_cfg, prior_xy=prior_xy)
+    pooled = matcher.site_matcher(cfg, prior_xy=prior_xy, pool=verifier.pool)
     return lambda site, scan: verifier(site, pooled(site), scan)
 
 

@@ -111,15 +111,18 @@ def candidate_fits(
     geometry: MapGeometry,
     cfg: RegisterConfig,
     registrations: int,
+    pool: int | None = None,
 ) -> list[float | None]:
     """The fit of each candidate of ``match``, in its order: for the candidates of
     :func:`registration_picks` (``registrations`` intersections of best :func:`rough_fits`, gate
     ``cfg.max_distance_m``), the share of ``scan``'s points within ``cfg.inlier_m`` of the map
     after a registration from the implied pose (every :data:`FIT_STRIDE`-th point), in [0, 1];
-    ``None`` for the others (not tried)."""
+    ``None`` for the others (not tried). Only the first ``pool`` candidates are tried (every one
+    when ``None``): those after them fill the distinct top-N
+    (:meth:`~interkey.match.Matcher.site_matcher`)."""
     poses = implied_poses(site, match)
-    rough = rough_fits(scan, geometry, poses, cfg.max_distance_m)
-    tried = registration_picks(rough, [c.node_id for c in match.candidates], registrations)
+    rough = rough_fits(scan, geometry, poses[:pool], cfg.max_distance_m)
+    tried = registration_picks(rough, [c.node_id for c in match.candidates[:pool]], registrations)
     fits: list[float | None] = [None] * len(poses)
     half = _every(scan, FIT_STRIDE)
     for i in tried:
@@ -183,7 +186,7 @@ class GeometricVerifier:
         if scan is None or not match.candidates:
             return _cut(match, self.match_cfg)
         registrations = self.match_cfg.verify_registrations
-        fits = candidate_fits(site, match, scan, self.geometry, self.register_cfg, registrations)
+        fits = candidate_fits(site, match, scan, self.geometry, self.register_cfg, registrations, self.pool)
         order = _top(fit_order(fits), match.candidates, self.match_cfg)
         cands = tuple(
             dataclasses.replace(match.candidates[i], rank=rank, fit=fits[i])
