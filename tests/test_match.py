@@ -335,3 +335,29 @@ def test_distinct_top_n_ranks_each_intersection_at_its_best_keypoint() -> None:
     assert len(which) == 4
     # Fewer intersections than N: every one once.
     assert len(m.query_keypoints(q[None, :], top_n=50, distinct=True)[0]) == 20
+
+
+def test_a_pool_is_filled_to_n_distinct_intersections() -> None:
+    """A verification pool keeps every keypoint (here the three of intersection 101 lead it);
+    ``fill`` appends the best keypoint of each further intersection, in rank order, until the
+    pool lists that many distinct intersections."""
+    rng = np.random.default_rng(7)
+    bits = rng.integers(0, 256, (60, 36), dtype=np.uint8)
+    node = np.arange(60) // 3 + 100
+    q = bits[5].copy()
+    q[0] ^= 1
+    bits[3], bits[4] = q, bits[5]
+    bits[4, 1] ^= 3
+    m = Matcher(dataclasses.replace(_db(bits), node_id=node.astype(np.int64)))
+    plain, _ = m.query_keypoints(q[None, :], top_n=4)
+    filled, which = m.query_keypoints(q[None, :], top_n=4, fill=6)
+    assert [c.index for c in filled[:4]] == [c.index for c in plain]
+    distinct, _ = m.query_keypoints(q[None, :], top_n=6, distinct=True)
+    head = {c.node_id for c in plain}
+    assert [c.node_id for c in filled[4:]] == [c.node_id for c in distinct if c.node_id not in head][
+        : 6 - len(head)
+    ]
+    assert len({c.node_id for c in filled}) == 6 and len(which) == len(filled)
+    assert [c.rank for c in filled] == list(range(1, len(filled) + 1))
+    # A pool of more distinct intersections than asked is not filled.
+    assert len(m.query_keypoints(q[None, :], top_n=20, fill=3)[0]) == 20

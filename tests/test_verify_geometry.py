@@ -306,3 +306,18 @@ def test_the_cut_keeps_one_candidate_per_intersection() -> None:
     )(SITE, match, None)
     assert [c.node_id for c in unverified.candidates] == [10, 11, 12]
     assert unverified.sources == (0, 0, 0)
+
+
+def test_candidates_after_the_pool_only_fill_the_top_n() -> None:
+    """The matcher appends further intersections after the pool so that the top-N is full; the
+    verifier tries only the pool: A, which fits the map, comes after a pool of twelve keypoints
+    in a field, stays untried, and nothing is accepted."""
+    geometry = _map("b")
+    match = _behind_a_field([10 + k for k in range(12)], [25] * 12)
+    cfg = MatchConfig(verify_registrations=2, verify_pool=12, top_n=5)
+    out = GeometricVerifier(geometry=geometry, register_cfg=REG, match_cfg=cfg, threshold=50)(
+        SITE, match, _window_at_a(geometry)
+    )
+    assert all(c.node_id not in (1, 2) for c in out.candidates if c.fit is not None)
+    assert len([c for c in out.candidates if c.fit is not None]) == 2
+    assert not out.accepted
