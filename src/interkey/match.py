@@ -108,27 +108,14 @@ def distinctive(cands: tuple[Candidate, ...], ratio: float | None) -> bool:
     return not others or cands[0].distance <= ratio * min(others)
 
 
-def first_per_intersection(node_ids: Sequence[int | None], n: int) -> list[int]:
-    """Positions of the first of each intersection in ``node_ids`` (candidates best first), the
-    first ``n`` of them: a top-N of distinct intersections, each at its best-ranked keypoint."""
-    seen: set[int | None] = set()
+def first_per_intersection(node_ids: Sequence[int | None], n: int, *, after: int = 0) -> list[int]:
+    """Positions, after the first ``after`` of ``node_ids`` (candidates best first), of the first
+    candidate of each intersection not seen before, until ``n`` distinct intersections are
+    listed (those first ``after`` counted). With ``after = 0``: a top-N of distinct
+    intersections, each at its best-ranked keypoint."""
+    seen = set(node_ids[:after])
     out: list[int] = []
-    for i, node in enumerate(node_ids):
-        if len(out) == n:
-            break
-        if node not in seen:
-            seen.add(node)
-            out.append(i)
-    return out
-
-
-def filling(node_ids: Sequence[int | None], head: int, n: int) -> list[int]:
-    """Positions after the first ``head`` of ``node_ids`` (candidates best first) of the first
-    candidate of each intersection not among them, until the first ``head`` and these hold ``n``
-    distinct intersections."""
-    seen = set(node_ids[:head])
-    out: list[int] = []
-    for i in range(head, len(node_ids)):
+    for i in range(after, len(node_ids)):
         if len(seen) >= n:
             break
         if node_ids[i] not in seen:
@@ -254,7 +241,7 @@ class Matcher:
         else:
             keep = list(range(min(top_n, len(idx))))
             if fill:
-                keep += filling(nodes, len(keep), fill)
+                keep += first_per_intersection(nodes, fill, after=len(keep))
         idx, dist, var = idx[keep], dist[keep], var[keep]
         cands = [
             self._candidate(rank, int(i), int(d), int(v) % per)
