@@ -66,7 +66,7 @@ class CellIndex:
 
     def rings(self, gate: float) -> int:
         """Rings of cells around a point's own cell that hold every sample within ``gate``."""
-        return max(1, math.ceil(gate / self.cell))
+        return rings_for(gate, self.cell)
 
     def nearest(self, points: np.ndarray, gate: float) -> np.ndarray:
         """(N,) int64: for each of ``points`` (N, 2) metres, the index of its nearest sample
@@ -93,6 +93,13 @@ class CellIndex:
             self.starts,
             self.order,
         )
+
+
+@numba.njit(cache=True)
+def rings_for(gate: float, cell: float) -> int:  # pragma: no cover - compiled
+    """Rings of cells of side ``cell`` around a point's own that hold every sample within
+    ``gate`` (at least 1): what :meth:`CellIndex.rings` and the compiled callers use."""
+    return max(1, math.ceil(gate / cell))
 
 
 @numba.njit(cache=True)

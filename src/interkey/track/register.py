@@ -31,7 +31,7 @@ from ..lidar.imprint import pixels
 from ..osm.graph import drivable_graph
 from ..types import MapData
 from .filter import correction_about
-from .nearest import CellIndex, normal_equations, residuals
+from .nearest import CellIndex, normal_equations, residuals, rings_for
 
 
 @dataclass(frozen=True)
@@ -286,8 +286,9 @@ def _add_pairs(
     """Add one class's normal equations within ``gate`` to ``H`` (3, 3) and ``g`` (3,) in place
     (nothing where the class has no points or no map samples)."""
     if pts.shape[0] and index[0].shape[0]:
-        rings = max(1, math.ceil(gate / index[1]))  # as CellIndex.rings
-        H_c, g_c, _ = normal_equations(pts, motion, normal, gate * gate, rings, robust, weight, index)
+        H_c, g_c, _ = normal_equations(
+            pts, motion, normal, gate * gate, rings_for(gate, index[1]), robust, weight, index
+        )
         H += H_c
         g += g_c
 
