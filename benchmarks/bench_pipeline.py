@@ -34,6 +34,7 @@ from interkey.database import build_database
 from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation.accuracy import ground_truth_in
 from interkey.geo import SE2
+from interkey.landmark_memory import remember
 from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect, site_from
 from interkey.lidar.imprint import make_imprints
@@ -114,6 +115,7 @@ def main() -> None:
         k: [] for k in ("accumulate", "imprint", "detect", "describe", "query", "verify", "register")
     }
     totals = []
+    remembered: list[tuple] = []  # (site, verified match, query, centre) for the landmark memory
     for win in windows(keyframes, cfg.keyframes):
         before = {k: len(v) for k, v in stages.items()}
         cloud = _timed(lambda w=win: accumulate(seq, w, cfg, cache=cache), stages["accumulate"])
@@ -135,7 +137,8 @@ def main() -> None:
                         sources=tuple(int(w) for w in which),
                     )
                     pts = window_points(imprints, cfg)
-                    _timed(lambda s=site, m=match, p=pts: verifier(s, m, p), stages["verify"])
+                    verified = _timed(lambda s=site, m=match, p=pts: verifier(s, m, p), stages["verify"])
+                    remembered.append((site, verified, win.index, win.centre))
         if geometry is not None and cfg.register.enabled:
 
             def registered(i=imprints, c=win.centre) -> object:
@@ -155,6 +158,14 @@ def main() -> None:
         if v:
             print(f"{k:<12}{np.median(v):>11.1f}{np.percentile(v, 90):>9.1f}{len(v):>6}")
     print(f"{'total':<12}{np.median(totals):>11.1f}{np.percentile(totals, 90):>9.1f}{len(totals):>6}")
+    if verifier is not None and cfg.match.landmark_memory and remembered:
+        # The landmark memory reads every query of the drive at once (landmark_memory.remember):
+        # its time per verified query, not in the stages or the total above.
+        sites, matches, queries, centres = (list(col) for col in zip(*remembered, strict=True))
+        t0 = time.perf_counter()
+        remember(sites, matches, queries, centres, sim.odometry, cfg.match, verifier.threshold)
+        per = (time.perf_counter() - t0) * 1e3 / len(remembered)
+        print(f"landmark memory: {per:.2f} ms per verified query ({len(remembered)} queries)")
 
 
 if __name__ == "__main__":

@@ -51,6 +51,7 @@ VARIANTS: dict[str, Variant] = {
     "parking counts as road (before the parking change)": {"lidar": {"road_labels": (40, 44, 60)}},
     "geometric verification off (dir. 6)": {"match": {"verify_geometry": False}},
     "verification without the descriptor fallback": {"match": {"verify_fallback": False}},
+    "landmark memory off (each window alone)": {"match": {"landmark_memory": 0}},
     "orientation refinement off (dir. 3)": {"match": {"yaw_search_deg": 0.0}},
     "registration off (dir. 5)": {"register": {"enabled": False}},
     "lost-track rule off": {"register": {"lost_after": 0}},

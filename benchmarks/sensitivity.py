@@ -65,6 +65,7 @@ ADDITIONS = (
     ("distinct candidates", {"match": {"distinct_candidates": False}}),
     ("ratio test", {"match": {"ratio": None}}),
     ("geometric verification", {"match": {"verify_geometry": False}}),
+    ("landmark memory", {"match": {"landmark_memory": 0}}),
     ("agreeing fixes", {"localize": {"min_agreeing": 1}}),
     ("registration between intersections", {"register": {"enabled": False}}),
     ("drive-preset database", {"roads": {"preset": "paper"}}),

@@ -71,7 +71,7 @@ def prepare(seed: int, length: float, cfg: Config, cache: Path | None) -> dict:
     verifier = verifier_for(matcher.method, MapGeometry.build(data, cfg.register), cfg)
     out = {
         "name": seq.name,
-        "records": match_queries(sites, matcher, cfg.match, verifier=verifier),
+        "records": match_queries(sites, matcher, cfg.match, verifier=verifier, odometry=seq.odometry),
         "sites": sites,
         "odometry": np.asarray(seq.odometry),
         "gt": ground_truth_in(seq, db.projection),

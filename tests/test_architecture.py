@@ -27,13 +27,14 @@ LAYERS: dict[int, tuple[str, ...]] = {
     7: ("database",),
     8: ("match", "tiles"),
     9: ("verify_geometry",),
-    10: ("pipeline", "build"),
-    11: ("exports",),
-    12: ("run_folder",),
-    13: ("evaluation",),
-    14: ("viz",),
-    15: ("cli",),
-    16: ("__main__",),
+    10: ("landmark_memory",),
+    11: ("pipeline", "build"),
+    12: ("exports",),
+    13: ("run_folder",),
+    14: ("evaluation",),
+    15: ("viz",),
+    16: ("cli",),
+    17: ("__main__",),
 }
 """Layer of every top-level module or package of ``interkey`` (``"interkey"``: the package's own
 ``__init__``). A module may import modules of its own top-level package and of lower layers only."""

@@ -61,13 +61,19 @@ def test_localize_writes_the_run_folder(localized: Path, drive: dict[str, Path])
     ranks = [c["rank"] for c in described[0]["candidates"]]
     assert ranks == list(range(1, 11))
     # Geometric verification (the default): the candidates tried against the map come first, best
-    # fit first; the untried follow in the descriptor's order.
+    # fit first; the untried follow in the descriptor's order. With the landmark memory (the
+    # default) a query also lists what its intersection's earlier windows registered, so some
+    # list more tried candidates than one window registers.
+    registrations = Config().match.verify_registrations
+    counts = []
     for q in described:
         tried = [c["fit"] for c in q["candidates"] if c["fit"] is not None]
-        assert 1 <= len(tried) <= Config().match.verify_registrations and tried == sorted(tried, reverse=True)
+        assert 1 <= len(tried) and tried == sorted(tried, reverse=True)
         assert all(c["fit"] is not None for c in q["candidates"][: len(tried)])
         untried = [c["distance"] for c in q["candidates"][len(tried) :]]
         assert untried == sorted(untried)
+        counts.append(len(tried))
+    assert min(counts) <= registrations < max(counts)
     csv = (localized / "trajectory.csv").read_text().splitlines()
     assert csv[0] == "frame,time,x,y,lat,lon,yaw_deg,query,node_id"
     assert len(csv) == frames + 1

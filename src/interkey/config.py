@@ -268,7 +268,7 @@ class BaselinesConfig(_Section):
 
 
 SCAN_CONTEXT_THRESHOLD = 110
-BRISK_THRESHOLD = 145
+BRISK_THRESHOLD = 136
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is not significantly below InterKey's at tau^h = 50
@@ -414,6 +414,17 @@ class MatchConfig(_Section):
         "geometric verification: also accept the best when the descriptor's own decision (threshold and "
         "ratio test) accepted it and the re-ranking kept it first, so that a junction whose look-alikes "
         "fit as well (repeated blocks) is not refused a fix the descriptor alone would give",
+    )
+    landmark_memory: int = _f(
+        6,
+        "landmark memory (beyond the paper, needs verify_geometry): a query's candidates also hold the "
+        "intersections that the last this many windows of the same intersection registered, each at its "
+        "best fit over them, re-ranked and decided again (interkey.landmark_memory; 0: each window alone)",
+        min=0,
+        max=1000,
+    )
+    landmark_memory_m: float = _f(
+        10.0, "landmark memory: detections this close (odometry frame) are one intersection, metres", min=0.1
     )
     scan_context_search: str = _f(
         "exhaustive",
@@ -806,6 +817,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "ratio": None,
         "verify_geometry": False,
         "distinct_candidates": False,
+        "landmark_memory": 0,
     },
     "localize": {"min_agreeing": 1},
     "register": {"enabled": False},

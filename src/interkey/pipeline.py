@@ -31,6 +31,7 @@ from .config import Config, LocalizeConfig, MatchConfig, RegisterConfig
 from .database import Database
 from .errors import InterkeyError, SequenceError
 from .geo import SE2
+from .landmark_memory import remember
 from .lidar.accumulate import KeyframeCache, accumulate
 from .lidar.detect import detect, site_from
 from .lidar.imprint import LidarImprints, make_imprints
@@ -180,14 +181,28 @@ def match_queries(
     *,
     prior_xy: np.ndarray | None = None,
     verifier: GeometricVerifier | None = None,
+    odometry: np.ndarray | None = None,
 ) -> list[QueryRecord]:
     """Describe every detected site as ``matcher``'s database does, retrieve the top-N candidates
     and decide (:meth:`~interkey.match.Matcher.site_matcher`; ``prior_xy``, (2,) metres in G,
     restricts the candidates to ``cfg.prior_radius_m`` around it); with ``verifier``
     (:func:`~interkey.verify_geometry.verifier_for`) the candidates are re-ranked and decided by
-    how well the window's points fit the map at each."""
+    how well the window's points fit the map at each, and with ``odometry`` ((N, 4, 4) ``T_O_L``
+    of every frame) and ``cfg.landmark_memory`` each window's also by what the earlier windows of
+    the same intersection registered (:func:`~interkey.landmark_memory.remember`)."""
     match_site = _site_matcher(matcher, cfg, prior_xy, verifier)
-    return [_record(qs, match_site(qs.site, qs.scan) if qs.site is not None else None) for qs in sites]
+    matches = [match_site(qs.site, qs.scan) if qs.site is not None else None for qs in sites]
+    if verifier is not None and odometry is not None and cfg.landmark_memory > 0:
+        matches = remember(
+            [qs.site for qs in sites],
+            matches,
+            [qs.index for qs in sites],
+            [int(qs.window.centre) for qs in sites],
+            odometry,
+            cfg,
+            verifier.threshold,
+        )
+    return [_record(qs, m) for qs, m in zip(sites, matches, strict=True)]
 
 
 def _site_matcher(
@@ -418,7 +433,9 @@ def run(
     cache = KeyframeCache(seq, cfg)
     sites = detect_queries(seq, cfg, progress=progress, cache=cache)
     verifier = verifier_for(matcher.method, geometry, cfg)
-    records = match_queries(sites, matcher, cfg.match, prior_xy=prior_xy, verifier=verifier)
+    records = match_queries(
+        sites, matcher, cfg.match, prior_xy=prior_xy, verifier=verifier, odometry=seq.odometry
+    )
     tracking = tracking_for(sites, geometry, cfg.register)
     junctions = geometry.junctions if geometry is not None else None
     poses, source = localize_frames(

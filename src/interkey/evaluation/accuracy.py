@@ -203,7 +203,7 @@ def evaluate_sites(
     for name, db in bundle.databases.items():
         matcher = Matcher(db, cfg)
         verifier = verifier_for(matcher.method, geometry, cfg)
-        records = match_queries(sites, matcher, cfg.match, verifier=verifier)
+        records = match_queries(sites, matcher, cfg.match, verifier=verifier, odometry=seq.odometry)
         poses, source = localize_frames(
             records, seq.odometry, cfg.localize, tracking=tracking, junctions_xy=junctions
         )
