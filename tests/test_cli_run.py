@@ -68,7 +68,7 @@ def test_localize_writes_the_run_folder(localized: Path, drive: dict[str, Path])
     counts = []
     for q in described:
         tried = [c["fit"] for c in q["candidates"] if c["fit"] is not None]
-        assert 1 <= len(tried) and tried == sorted(tried, reverse=True)
+        assert tried and tried == sorted(tried, reverse=True)
         assert all(c["fit"] is not None for c in q["candidates"][: len(tried)])
         untried = [c["distance"] for c in q["candidates"][len(tried) :]]
         assert untried == sorted(untried)

@@ -100,7 +100,7 @@ def _odometry(*poses: SE2) -> np.ndarray:
 
 def test_an_earlier_clear_fit_puts_the_true_crossing_first_at_the_pose_it_was_measured() -> None:
     first = _window_0()
-    out = merged(_window_1(), _site(9.0), POSE_1, 1, _earlier(first, POSE_0), CFG, THRESHOLD)
+    out = _merge(_window_1(), _earlier(first, POSE_0), CFG)
     assert [c.node_id for c in out.candidates] == [A, B, C, 4]
     assert [c.rank for c in out.candidates] == [1, 2, 3, 4]
     assert [c.fit for c in out.candidates] == [0.8, 0.55, 0.4, None]  # C at its best fit, the earlier one
@@ -116,6 +116,11 @@ def test_an_earlier_clear_fit_puts_the_true_crossing_first_at_the_pose_it_was_me
     assert out.accepted  # 0.8 - 0.55 >= verify_margin, distance within tau
 
 
+def _merge(match: SiteMatch, earlier: list[Measured], cfg: MatchConfig = CFG) -> SiteMatch:
+    """``match`` as window 1 (at ``POSE_1``, the crossing 9 m ahead) merged with ``earlier``."""
+    return merged(match, _site(9.0), POSE_1, measured(match, _site(9.0), POSE_1, 1), earlier, cfg, THRESHOLD)
+
+
 def _earlier(match: SiteMatch, pose: SE2, query: int = 0) -> list[Measured]:
     """What ``match`` (a window at ``pose`` seeing the crossing 12 m ahead) registered."""
     return measured(match, _site(12.0), pose, query)
@@ -125,7 +130,7 @@ def test_the_merged_best_is_decided_geometrically() -> None:
     first = _window_0()
     far = dataclasses.replace(first.candidates[0], distance=THRESHOLD + 1)
     first = dataclasses.replace(first, candidates=(far, first.candidates[1]))
-    out = merged(_window_1(), _site(9.0), POSE_1, 1, _earlier(first, POSE_0), CFG, THRESHOLD)
+    out = _merge(_window_1(), _earlier(first, POSE_0), CFG)
     assert out.candidates[0].node_id == A
     assert not out.accepted  # the carried best's descriptor distance is beyond tau
 
@@ -136,7 +141,7 @@ def test_the_window_s_own_better_fit_wins_and_its_own_decision_stands() -> None:
     own = dataclasses.replace(own, candidates=(strong, *own.candidates[1:]), accepted=True)
     # A at 0.8 from the window before is only 0.1 behind: no geometric margin, but B stays first
     # and the window's own acceptance stands.
-    out = merged(own, _site(9.0), POSE_1, 1, _earlier(_window_0(), POSE_0), CFG, THRESHOLD)
+    out = _merge(own, _earlier(_window_0(), POSE_0), CFG)
     assert [c.node_id for c in out.candidates[:2]] == [B, A]
     assert out.candidates[0].fit == 0.9
     assert out.keypoint is KP_1[0]
@@ -145,12 +150,12 @@ def test_the_window_s_own_better_fit_wins_and_its_own_decision_stands() -> None:
 
 def test_without_earlier_windows_the_match_is_unchanged() -> None:
     own = _window_1()
-    assert merged(own, _site(9.0), POSE_1, 1, [], CFG, THRESHOLD) is own
+    assert _merge(own, [], CFG) is own
 
 
 def test_the_top_n_is_cut_to_distinct_intersections() -> None:
     cfg = dataclasses.replace(CFG, top_n=2)
-    out = merged(_window_1(), _site(9.0), POSE_1, 1, _earlier(_window_0(), POSE_0), cfg, THRESHOLD)
+    out = _merge(_window_1(), _earlier(_window_0(), POSE_0), cfg)
     assert [c.node_id for c in out.candidates] == [A, B]
     assert len(out.sources) == 2
 

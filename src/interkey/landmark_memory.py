@@ -84,29 +84,29 @@ def merged(
     match: SiteMatch,
     site: Site,
     T_O_Lc: SE2,
-    query: int,
+    own: Sequence[Measured],
     earlier: Sequence[Measured],
     cfg: MatchConfig,
     threshold: int,
 ) -> SiteMatch:
-    """``match`` (one query's verified candidates) merged with ``earlier`` (what its landmark's
-    earlier windows registered): every registered intersection at its best fit, best first, then the
-    window's own untried candidates in their order; cut to ``cfg.top_n`` distinct intersections
-    when ``cfg.distinct_candidates``. Carried candidates keep their map keypoint and bring their
-    query keypoint, moved into this window's site frame and appended to ``keypoints`` (once per
-    earlier keypoint). Decided again (module docstring); ``match`` itself when ``earlier`` is empty."""
+    """``match`` (one query's verified candidates; ``own``: what it registered, :func:`measured`
+    with ``T_O_Lc``) merged with ``earlier`` (what its landmark's earlier windows registered):
+    every registered intersection at its best fit, best first, then the window's own untried
+    candidates in their order; cut to ``cfg.top_n`` distinct intersections when
+    ``cfg.distinct_candidates``. Carried candidates keep their map keypoint and bring their query
+    keypoint, moved into this window's site frame and appended to ``keypoints`` (once per earlier
+    keypoint). Decided again (module docstring); ``match`` itself when ``earlier`` is empty."""
     if not earlier or not match.candidates:
         return match
-    own = measured(match, site, T_O_Lc, query)
     best = best_per_intersection([*earlier, *own])
-    own_ids = {id(e.candidate) for e in own}
+    own_source = {id(c): s for c, s in zip(match.candidates, match.sources, strict=True)}
     T_S_O = (T_O_Lc @ site.T_ref_S).inverse()
     keypoints = list(match.keypoints)
     carried: dict[tuple[int, int], int] = {}  # (window, keypoint) -> its position in keypoints
     entries: list[tuple[Candidate, int]] = []
     for e in sorted(best.values(), key=lambda e: -(e.candidate.fit or 0.0)):
-        if id(e.candidate) in own_ids:
-            entries.append((e.candidate, match.sources[match.candidates.index(e.candidate)]))
+        if id(e.candidate) in own_source:
+            entries.append((e.candidate, own_source[id(e.candidate)]))
             continue
         key = (e.query, id(e.keypoint))
         if key not in carried:
@@ -167,6 +167,7 @@ def remember(
             continue
         lab = label_of[q]
         earlier = [e for e in held.get(lab, []) if q - e.query <= cfg.landmark_memory]
-        out.append(merged(match, site, T, q, earlier, cfg, threshold))
-        held[lab] = [*earlier, *measured(match, site, T, q)]
+        own = measured(match, site, T, q)
+        out.append(merged(match, site, T, own, earlier, cfg, threshold))
+        held[lab] = [*earlier, *own]
     return out
