@@ -185,31 +185,23 @@ def test_another_intersection_s_windows_share_nothing() -> None:
     assert out[1] is second
 
 
-def test_fits_older_than_the_memory_are_forgotten() -> None:
+@pytest.mark.parametrize(("memory", "carried"), [(3, True), (2, False)])
+def test_fits_older_than_the_memory_are_forgotten(memory: int, carried: bool) -> None:
+    """Window 0's fit reaches query 3 with a memory of 3 windows, not with 2."""
     second = _window_1()
-    sites = _sites(12.0, None, None, 9.0)
-    matches = [_window_0(), None, None, second]
-    odo = _odometry(POSE_0, POSE_0, POSE_0, POSE_1)
-    kept = remember(
-        sites,
-        matches,
+    out = remember(
+        _sites(12.0, None, None, 9.0),
+        [_window_0(), None, None, second],
         [0, 1, 2, 3],
         [0, 1, 2, 3],
-        odo,
-        dataclasses.replace(CFG, landmark_memory=3),
+        _odometry(POSE_0, POSE_0, POSE_0, POSE_1),
+        dataclasses.replace(CFG, landmark_memory=memory),
         THRESHOLD,
     )
-    assert kept[3].candidates[0].node_id == A
-    lost = remember(
-        sites,
-        matches,
-        [0, 1, 2, 3],
-        [0, 1, 2, 3],
-        odo,
-        dataclasses.replace(CFG, landmark_memory=2),
-        THRESHOLD,
-    )
-    assert lost[3] is second
+    if carried:
+        assert out[3].candidates[0].node_id == A
+    else:
+        assert out[3] is second
 
 
 class _Matcher:
