@@ -39,10 +39,10 @@ import numpy as np
 
 from .config import MatchConfig
 from .geo import SE2
-from .match import Candidate, SiteMatch, first_per_intersection
+from .match import Candidate, SiteMatch
 from .track.verify import Detection, landmarks_of
 from .types import Keypoint, Site
-from .verify_geometry import geometric_decision
+from .verify_geometry import geometric_decision, top_positions
 
 
 @dataclass(frozen=True)
@@ -118,10 +118,8 @@ def merged(
         for c, s in zip(match.candidates, match.sources, strict=True)
         if c.fit is None and c.node_id not in best
     ]
-    if cfg.distinct_candidates:
-        entries = [entries[k] for k in first_per_intersection([c.node_id for c, _ in entries], cfg.top_n)]
-    else:
-        entries = entries[: cfg.top_n]
+    keep = top_positions(list(range(len(entries))), [c for c, _ in entries], cfg)
+    entries = [entries[k] for k in keep]
     cands = tuple(dataclasses.replace(c, rank=rank) for rank, (c, _) in enumerate(entries, start=1))
     sources = tuple(s for _, s in entries)
     same_best = cands[0].node_id == match.candidates[0].node_id

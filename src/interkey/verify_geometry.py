@@ -28,6 +28,7 @@ Frames: candidate poses and the map geometry are in G (metres); the scan points 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,7 +188,7 @@ class GeometricVerifier:
             return _cut(match, self.match_cfg)
         registrations = self.match_cfg.verify_registrations
         fits = candidate_fits(site, match, scan, self.geometry, self.register_cfg, registrations, self.pool)
-        order = _top(fit_order(fits), match.candidates, self.match_cfg)
+        order = top_positions(fit_order(fits), match.candidates, self.match_cfg)
         cands = tuple(
             dataclasses.replace(match.candidates[i], rank=rank, fit=fits[i])
             for rank, i in enumerate(order, start=1)
@@ -203,9 +204,10 @@ class GeometricVerifier:
         )
 
 
-def _top(order: list[int], cands: tuple[Candidate, ...], cfg: MatchConfig) -> list[int]:
-    """The first ``cfg.top_n`` of the candidate positions ``order`` (best first); with
-    ``cfg.distinct_candidates`` the first of each intersection only."""
+def top_positions(order: list[int], cands: Sequence[Candidate], cfg: MatchConfig) -> list[int]:
+    """The first ``cfg.top_n`` of the candidate positions ``order`` (best first) into ``cands``;
+    with ``cfg.distinct_candidates`` the first of each intersection only (the verifier's cut and
+    the landmark memory's)."""
     if not cfg.distinct_candidates:
         return order[: cfg.top_n]
     keep = first_per_intersection([cands[i].node_id for i in order], cfg.top_n)
@@ -215,7 +217,7 @@ def _top(order: list[int], cands: tuple[Candidate, ...], cfg: MatchConfig) -> li
 def _cut(match: SiteMatch, cfg: MatchConfig) -> SiteMatch:
     """``match`` with its first ``cfg.top_n`` candidates (distinct intersections with
     ``cfg.distinct_candidates``); itself when nothing is cut."""
-    keep = _top(list(range(len(match.candidates))), match.candidates, cfg)
+    keep = top_positions(list(range(len(match.candidates))), match.candidates, cfg)
     if len(keep) == len(match.candidates):
         return match
     return dataclasses.replace(
