@@ -259,6 +259,8 @@ def test_average_matching_and_localization():
     assert a["recall_top5"] == pytest.approx(0.6) and a["recall_top10"] == pytest.approx(0.8)
     assert a["average_precision"] == pytest.approx(0.9)
     assert (a["queries"], a["queries_near"], a["descriptor_bytes"], a["sequences"]) == (40, 28, 36, 3)
+    # The ceiling of Top-N over all queries: the plain mean of 8/10 and 20/30 ("05" has no query).
+    assert a["near_share"] == pytest.approx((0.8 + 20 / 30) / 2)
 
     loc = {
         "00": LocalizationResult({2.0: 0.1, 5.0: 0.5}, frames=100, estimated=90, median_error_m=3.0),
@@ -268,6 +270,19 @@ def test_average_matching_and_localization():
     assert b["recall_5m"] == pytest.approx((0.5 * 100 + 0.2 * 300) / 400)
     assert b["recall_2m"] == pytest.approx((0.1 * 100 + 0.3 * 300) / 400)
     assert b["frames"] == 400
+
+
+def test_near_share_is_the_ceiling_of_recall_over_all_queries():
+    # Query 0 sits on a map intersection and is matched; query 1 lies 7 m from every one.
+    query = np.array([[0.0, 0.0], [107.0, 0.0]])
+    cands = np.array([[[0.0, 0.0], [100.0, 0.0]], [[100.0, 0.0], [0.0, 0.0]]])
+    map_xy = np.array([[0.0, 0.0], [100.0, 0.0]])
+    r = matching_result(query, cands, np.zeros((2, 2)), descriptor_bytes=36, map_xy_G=map_xy)
+    d = r.to_dict()
+    assert (d["queries"], d["queries_near"], d["near_share"]) == (2, 1, 0.5)
+    assert d["recall_top10"] <= d["near_share"]
+    assert math.isnan(metrics.near_share(-1, 5)) and math.isnan(metrics.near_share(0, 0))
+    assert metrics.near_share(3, 4) == 0.75
 
 
 def test_pr_curve_dict_round_trip():

@@ -105,3 +105,27 @@ def test_tables_print_spread_chance_and_thresholds():
     chance = {"09": chance_levels(13), "10": chance_levels(13)}
     per = report.table_matching_by_sequence(by_seq, chance_by_seq=chance)
     assert "| chance (N / map intersections) | map | Top 10 | 76.92 | 76.92 | 76.92 |" in per
+    assert "near share" not in per  # results without near counts get no ceiling row
+
+
+def test_per_sequence_table_ends_with_each_methods_near_share():
+    # 09: 8 of 10 queries near a map intersection, 10: 30 of 40; seeds spread the second.
+    by_seq = {
+        "09": {"interkey": {"recall_top1": 0.7, "near_share": 0.8}, "brisk": {"recall_top1": 0.6}},
+        "10": {"interkey": {"recall_top1": 0.7, "near_share": 0.75, "near_share_std": 0.05}},
+    }
+    per = report.table_matching_by_sequence(by_seq)
+    lines = per.splitlines()
+    row = _line(lines, "| InterKey | this run | near share (ceiling) |")
+    assert row.endswith("| 80.00 | 75.00 ± 5.00 | 77.50 |")  # plain mean over sequences
+    assert lines.index(row) > lines.index(_line(lines, "| InterKey | this run | Top 10 |"))
+    assert not any(x.startswith("| BRISK | this run | near share") for x in lines)  # no counts, no row
+    given = report.table_matching_by_sequence(
+        by_seq, averages={"interkey": {"recall_top1": 0.7, "near_share": 0.77, "near_share_std": 0.01}}
+    )
+    assert _line(given.splitlines(), "| InterKey | this run | near share").endswith("| 77.00 ± 1.00 |")
+
+
+def _line(lines: list[str], start: str) -> str:
+    (hit,) = [x for x in lines if x.startswith(start)]
+    return hit

@@ -82,6 +82,7 @@ class SequenceEvaluation:
             "localized_frames": int(np.isfinite(self.errors).sum()),
             "queries": self.queries,
             "queries_near": self.queries_near,
+            "near_share": _num(metrics.near_share(self.queries_near, self.queries)),
             "frames": self.frames,
             "distance_km": round(self.distance_km, 3),
             "descriptor_bytes": self.descriptor_bytes,

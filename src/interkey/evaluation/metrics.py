@@ -273,7 +273,7 @@ class MatchingResult:
 
         Keys: ``recall_top1``, ``recall_top5``, ``recall_top10``, ``recall_topn`` (list),
         ``recall_near_top1/5/10``, ``recall_topn_near`` (list), ``average_precision``,
-        ``queries``, ``queries_near``, ``descriptor_bytes``, ``pr`` (see
+        ``queries``, ``queries_near``, ``near_share`` (:func:`near_share`), ``descriptor_bytes``, ``pr`` (see
         :meth:`PRCurve.to_dict`)."""
         out: dict[str, Any] = {}
         for n in TOPN_REPORTED:
@@ -286,6 +286,7 @@ class MatchingResult:
         out["average_precision"] = _num(self.average_precision)
         out["queries"] = int(self.queries)
         out["queries_near"] = int(self.queries_near)
+        out["near_share"] = _num(near_share(self.queries_near, self.queries))
         out["descriptor_bytes"] = int(self.descriptor_bytes)
         out["pr"] = self.pr.to_dict()
         return out
@@ -541,6 +542,16 @@ def mean_over(values: Iterable[float | None] | Mapping[str, float | None]) -> fl
     return sum(finite) / len(finite) if finite else math.nan
 
 
+def near_share(queries_near: int | None, queries: int | None) -> float:
+    """The share (fraction) of the queries that are near a map intersection
+    (:func:`queries_near_map`): the ceiling of Recall@TopN over all queries, since a query with no
+    map intersection within the true-match radius has no true candidate at any N. NaN when there
+    is no query or the near count is unknown (negative or ``None``)."""
+    if queries is None or queries_near is None or queries <= 0 or queries_near < 0:
+        return math.nan
+    return float(queries_near) / float(queries)
+
+
 def result_dict(result: Any) -> dict[str, Any]:
     """The JSON-friendly dict of a result: its ``to_dict()`` when it has one (every result class
     of the library does), else the mapping itself as a plain dict."""
@@ -551,14 +562,17 @@ def result_dict(result: Any) -> dict[str, Any]:
 def average_matching(results_by_seq: Mapping[str, Any]) -> dict[str, Any]:
     """Table III's row of one method: the plain mean over sequences (:func:`mean_over`, skipping
     sequences without queries) of ``recall_top1/5/10``, ``recall_near_top1/5/10`` and
-    ``average_precision``; ``queries`` and ``queries_near`` summed (``queries_near`` -1 when any
-    sequence lacks it); ``descriptor_bytes`` the largest given; ``sequences`` their number.
+    ``average_precision``, and of each sequence's ``near_share`` (:func:`near_share` of its
+    counts: the ceiling of the averaged Recall@TopN over all queries); ``queries`` and
+    ``queries_near`` summed (``queries_near`` -1 when any sequence lacks it);
+    ``descriptor_bytes`` the largest given; ``sequences`` their number.
 
     ``results_by_seq`` maps sequence -> :class:`MatchingResult` or its dict (any dict with those
     keys, fractions). Returns fractions."""
     rows = [result_dict(r) for r in results_by_seq.values()]
     keys = [f"recall_top{n}" for n in TOPN_REPORTED] + [f"recall_near_top{n}" for n in TOPN_REPORTED]
     out: dict[str, Any] = {k: mean_over(r.get(k) for r in rows) for k in [*keys, "average_precision"]}
+    out["near_share"] = mean_over(near_share(r.get("queries_near", -1), r.get("queries", 0)) for r in rows)
     near = [int(r.get("queries_near", -1)) for r in rows]
     out["queries"] = sum(int(r.get("queries", 0)) for r in rows)
     out["queries_near"] = sum(near) if rows and min(near) >= 0 else -1

@@ -32,6 +32,11 @@ FLOOR_LABEL = "map-error floor"
 CHANCE_LABEL = "chance (N / map intersections)"
 """The row of the chance level of Recall@TopN."""
 
+NEAR_SHARE = "near_share"
+NEAR_SHARE_LABEL = "near share (ceiling)"
+"""The key and the "N" cell of the per-sequence rows of each method's share of near queries
+(:func:`interkey.evaluation.metrics.near_share`): the ceiling of its Recall@TopN over all queries."""
+
 
 # ---------------------------------------------------------------------------------------------
 # Rendering
@@ -306,7 +311,9 @@ def table_matching_by_sequence(
     names: Mapping[str, str] | None = None,
 ) -> str:
     """Recall@Top1/5/10 (%) of every method per sequence and the plain mean over sequences (as in
-    Table III), each N beside the chance level of that map: N / its intersections.
+    Table III), each N beside the chance level of that map: N / its intersections; then, for each
+    method whose results hold it, its ``near_share`` row (%): the share of its queries near a map
+    intersection, which no Recall@TopN over all queries can exceed.
 
     ``results_by_seq_method`` as for :func:`table_localization` (dicts with ``recall_top<N>``
     and optional ``recall_top<N>_std``); ``chance_by_seq`` sequence -> ``chance_top<N>``;
@@ -334,8 +341,24 @@ def table_matching_by_sequence(
             rows.append(
                 [CHANCE_LABEL, "map", f"Top {n}", *(pct(v) for v in values), pct(metrics.mean_over(values))]
             )
+    # The ceiling of every row above: a query no map intersection is near has no true candidate.
+    for m in _ordered(ours, published.TABLE_III):
+        by_seq = ours[m]
+        if not any(_near_share_known(r) for r in by_seq.values()):
+            continue
+        cells = [_fig(by_seq[s], NEAR_SHARE) if s in by_seq else MISSING for s in sequences]
+        if averages is not None and averages.get(m, {}).get(NEAR_SHARE) is not None:
+            avg = _fig(averages[m], NEAR_SHARE)
+        else:
+            avg = pct(metrics.mean_over(by_seq[s].get(NEAR_SHARE) for s in sequences if s in by_seq))
+        rows.append([names.get(m, display_name(m)), label, NEAR_SHARE_LABEL, *cells, avg])
     header = ["Method", "Source", "N", *sequences, "Average"]
     return render_table(header, rows, fmt=fmt, align="lll" + "r" * (len(sequences) + 1), title=title)
+
+
+def _near_share_known(r: Mapping[str, Any]) -> bool:
+    v = r.get(NEAR_SHARE)
+    return v is not None and math.isfinite(float(v))
 
 
 # ---------------------------------------------------------------------------------------------
