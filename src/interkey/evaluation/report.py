@@ -328,13 +328,9 @@ def table_matching_by_sequence(
     for n in metrics.TOPN_REPORTED:
         key = f"recall_top{n}"
         for m in _ordered(ours, published.TABLE_III):
-            by_seq = ours[m]
-            cells = [_fig(by_seq[s], key) if s in by_seq else MISSING for s in sequences]
-            if averages is not None and m in averages:
-                avg = _fig(averages[m], key)
-            else:
-                avg = pct(metrics.mean_over(by_seq[s].get(key) for s in sequences if s in by_seq))
-            rows.append([names.get(m, display_name(m)), label, f"Top {n}", *cells, avg])
+            average = averages.get(m) if averages is not None else None
+            cells = _over_sequences(ours[m], key, sequences, average)
+            rows.append([names.get(m, display_name(m)), label, f"Top {n}", *cells])
         if chance_by_seq is not None:
             ck = f"chance_top{n}"
             values = [chance_by_seq.get(s, {}).get(ck) for s in sequences]
@@ -343,17 +339,27 @@ def table_matching_by_sequence(
             )
     # The ceiling of every row above: a query no map intersection is near has no true candidate.
     for m in _ordered(ours, published.TABLE_III):
-        by_seq = ours[m]
-        if not any(_near_share_known(r) for r in by_seq.values()):
-            continue
-        cells = [_fig(by_seq[s], NEAR_SHARE) if s in by_seq else MISSING for s in sequences]
-        if averages is not None and averages.get(m, {}).get(NEAR_SHARE) is not None:
-            avg = _fig(averages[m], NEAR_SHARE)
-        else:
-            avg = pct(metrics.mean_over(by_seq[s].get(NEAR_SHARE) for s in sequences if s in by_seq))
-        rows.append([names.get(m, display_name(m)), label, NEAR_SHARE_LABEL, *cells, avg])
+        if any(_near_share_known(r) for r in ours[m].values()):
+            average = averages.get(m) if averages is not None else None
+            cells = _over_sequences(ours[m], NEAR_SHARE, sequences, average)
+            rows.append([names.get(m, display_name(m)), label, NEAR_SHARE_LABEL, *cells])
     header = ["Method", "Source", "N", *sequences, "Average"]
     return render_table(header, rows, fmt=fmt, align="lll" + "r" * (len(sequences) + 1), title=title)
+
+
+def _over_sequences(
+    by_seq: Mapping[str, Mapping[str, Any]],
+    key: str,
+    sequences: Sequence[str],
+    average: Mapping[str, Any] | None,
+) -> list[str]:
+    """The cells of figure ``key`` per sequence (``-`` where a sequence has no result) and its
+    "Average": ``average``'s (with its spread) where it holds ``key``, else the plain mean over
+    the sequences."""
+    cells = [_fig(by_seq[s], key) if s in by_seq else MISSING for s in sequences]
+    if average is not None and key in average:
+        return [*cells, _fig(average, key)]
+    return [*cells, pct(metrics.mean_over(by_seq[s].get(key) for s in sequences if s in by_seq))]
 
 
 def _near_share_known(r: Mapping[str, Any]) -> bool:
