@@ -273,8 +273,8 @@ class MatchingResult:
 
         Keys: ``recall_top1``, ``recall_top5``, ``recall_top10``, ``recall_topn`` (list),
         ``recall_near_top1/5/10``, ``recall_topn_near`` (list), ``average_precision``,
-        ``queries``, ``queries_near``, ``near_share`` (:func:`near_share`), ``descriptor_bytes``, ``pr`` (see
-        :meth:`PRCurve.to_dict`)."""
+        ``queries``, ``queries_near``, ``near_share`` (:func:`near_share`), ``descriptor_bytes``,
+        ``pr`` (see :meth:`PRCurve.to_dict`)."""
         out: dict[str, Any] = {}
         for n in TOPN_REPORTED:
             out[f"recall_top{n}"] = _num(self.recall_top(n))
