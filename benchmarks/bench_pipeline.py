@@ -36,7 +36,7 @@ from interkey.evaluation.accuracy import ground_truth_in
 from interkey.geo import SE2
 from interkey.landmark_memory import remember
 from interkey.lidar.accumulate import KeyframeCache, accumulate
-from interkey.lidar.detect import detect, site_from
+from interkey.lidar.detect import detect, recentred_site
 from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
 from interkey.match import Matcher, SiteMatch, yaw_turns
@@ -111,16 +111,16 @@ def main() -> None:
     # With geometric verification the query retrieves its pool, and the verifier keeps the top-10.
     pool = verifier.pool if verifier is not None else cfg.match.top_n
     gt = ground_truth_in(sim, db.projection)
-    stages: dict[str, list[float]] = {
-        k: [] for k in ("accumulate", "imprint", "detect", "describe", "query", "verify", "register")
-    }
+    names = ("accumulate", "imprint", "detect", "recentre", "describe", "query", "verify", "register")
+    stages: dict[str, list[float]] = {k: [] for k in names}
     totals = []
     remembered: list[tuple] = []  # (site, verified match, query, centre) for the landmark memory
     for win in windows(keyframes, cfg.keyframes):
         before = {k: len(v) for k, v in stages.items()}
         cloud = _timed(lambda w=win: accumulate(seq, w, cfg, cache=cache), stages["accumulate"])
         imprints = _timed(lambda c=cloud: make_imprints(c, cfg), stages["imprint"])
-        site = site_from(_timed(lambda i=imprints: detect(i, cfg), stages["detect"]))
+        detection = _timed(lambda i=imprints: detect(i, cfg), stages["detect"])
+        site = _timed(lambda c=cloud, d=detection: recentred_site(c, d, cfg), stages["recentre"])
         if site is not None:
             desc = _timed(
                 lambda s=site: method.describe(s, symmetric_policy=policy, turns=turns), stages["describe"]

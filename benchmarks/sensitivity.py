@@ -59,6 +59,7 @@ ADDITIONS = (
     ("building height filter", {"lidar": {"building_min_height_m": None}}),
     ("building persistence", {"lidar": {"building_min_keyframes": 1}}),
     ("footprint fill", {"lidar": {"fill_footprint": False}}),
+    ("imprints re-made around a far detection", {"lidar": {"recentre_beyond_m": None}}),
     ("map keypoints in every branch orientation", {"describe": {"map_orientations": "characteristic"}}),
     ("every-branch query", {"match": {"query_orientations": "characteristic"}}),
     ("orientation refinement", {"match": {"yaw_search_deg": 0.0}}),

@@ -12,7 +12,7 @@ import pytest
 from interkey.config import Config
 from interkey.geo import SE2, metric_to_pixel, pixel_centres_to_metric
 from interkey.lidar.accumulate import Cloud
-from interkey.lidar.detect import detect, detect_site, refine_junction
+from interkey.lidar.detect import detect, detect_site, refine_junction, translated
 from interkey.lidar.imprint import (
     branch_points,
     crossing_numbers,
@@ -301,3 +301,72 @@ def test_the_opening_removes_driveways_and_keeps_narrow_side_roads(width, openin
     cfg = CFG.replace(lidar=dataclasses.replace(CFG.lidar, opening_radius_m=opening_m))
     det = detect(make_imprints(cloud, cfg), cfg)
     assert_detected_at(det.position, (12.0, 0.0) if junction else None)
+
+
+def _skeleton_near(site, xy_ref: np.ndarray, radius_m: float = 1.5) -> bool:
+    """Whether ``site``'s centreline has a pixel within ``radius_m`` of ``xy_ref`` ((2,) metres
+    in L_c, the site's reference frame); False when that point lies outside its image."""
+    xy_s = site.T_ref_S.inverse().apply(np.asarray(xy_ref, dtype=float))[0]
+    m, res = site.size, site.resolution
+    if np.abs(xy_s).max() > m * res / 2 - radius_m:
+        return False
+    rows, cols = np.nonzero(site.road)
+    pts = pixel_centres_to_metric(rows, cols, m, res)
+    return bool((np.linalg.norm(pts - xy_s, axis=1) <= radius_m).any())
+
+
+def test_far_junction_described_on_imprints_made_around_it():
+    """A four-way crossing 45 m from the vehicle: the vehicle-centred imprint (60 m to its edge)
+    cuts the arm beyond the junction at 15 m, inside the descriptor's 40 m disk. The site is
+    re-made around the detection: its frame S is L_c moved to the junction, the point is still
+    the crossing, and the arm is there 35 m beyond it. ``recentre_beyond_m: null`` keeps the
+    paper's imprint, where that part of the arm is missing."""
+    centre, rot = np.array([43.0, 13.0]), 17.0
+    cloud = junction_cloud(FOUR_WAY, centre=tuple(centre), rotation_deg=rot, length=70.0, seed=3)
+    u = np.array([np.cos(np.radians(rot)), np.sin(np.radians(rot))])
+    beyond = centre + 35.0 * u  # on the arm pointing away from the vehicle, 81 m from it
+
+    site = detect_site(cloud, CFG)
+    assert site is not None
+    assert np.hypot(site.T_ref_S.x, site.T_ref_S.y) > CFG.lidar.recentre_beyond_m
+    assert site.T_ref_S.yaw == 0.0  # a translation: the axes stay L_c's
+    assert_detected_at(site.T_ref_S.apply(site.position)[0], centre)
+    assert np.linalg.norm(site.position) < CFG.lidar.refine_inner_m
+    assert _skeleton_near(site, beyond)
+
+    paper = CFG.replace(lidar=dataclasses.replace(CFG.lidar, recentre_beyond_m=None))
+    old = detect_site(cloud, paper)
+    assert old is not None and old.T_ref_S == SE2.identity()
+    assert_detected_at(old.position, centre)
+    assert not _skeleton_near(old, beyond)
+
+
+def test_near_junction_keeps_vehicle_centred_imprints():
+    """Within ``recentre_beyond_m`` of the vehicle nothing changes: the same site either way."""
+    cloud = junction_cloud(T_JUNCTION, centre=(8.0, -5.0), rotation_deg=17.0, seed=4)
+    on = detect_site(cloud, CFG)
+    off = detect_site(cloud, CFG.replace(lidar=dataclasses.replace(CFG.lidar, recentre_beyond_m=None)))
+    assert on is not None and off is not None
+    assert on.T_ref_S == SE2.identity()
+    assert np.array_equal(on.position, off.position)
+    assert np.array_equal(on.road, off.road) and np.array_equal(on.building, off.building)
+
+
+def test_translated_moves_every_coordinate_and_keeps_dtypes():
+    cloud = Cloud(
+        road=np.array([[1.0, 2.0]], np.float32),
+        building=np.array([[3.0, -1.0]], np.float32),
+        centre=5,
+        keyframe_xy=np.array([[0.0, 0.0], [2.0, 0.0]]),
+        building_source=np.array([0], np.int16),
+        free_space=np.array([[[1.0, 1.0], [2.0, 1.0], [1.0, 2.0]]], np.float32),
+        path_xy=None,
+    )
+    moved = translated(cloud, np.array([1.0, 1.0]))
+    assert np.array_equal(moved.road, [[0.0, 1.0]]) and moved.road.dtype == np.float32
+    assert np.array_equal(moved.building, [[2.0, -2.0]])
+    assert np.array_equal(moved.keyframe_xy, [[-1.0, -1.0], [1.0, -1.0]])
+    assert np.array_equal(moved.free_space, [[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]])
+    assert moved.free_space.dtype == np.float32
+    assert moved.path_xy is None and moved.ground is None
+    assert moved.centre == 5 and np.array_equal(moved.building_source, [0])

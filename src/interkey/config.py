@@ -179,6 +179,13 @@ class LidarConfig(_Section):
     detect_max_distance_m: float | None = _f(
         None, "ignore intersection candidates farther than this from the vehicle, metres (null: any)", min=0.0
     )
+    recentre_beyond_m: float | None = _f(
+        20.0,
+        "a detection farther than this from the vehicle is described on imprints re-made around it, "
+        "metres (null: the paper's imprints around the vehicle)",
+        min=0.0,
+        max=1000.0,
+    )
     refine_inner_m: float = _f(
         8.0,
         "inner radius of the annulus whose centreline pieces refine a detection, metres",
@@ -804,6 +811,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "building_min_height_m": None,
         "building_min_keyframes": 1,
         "fill_footprint": False,
+        "recentre_beyond_m": None,
     },
     "describe": {
         "map_orientations": "characteristic",

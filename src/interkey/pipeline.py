@@ -33,7 +33,7 @@ from .errors import InterkeyError, SequenceError
 from .geo import SE2
 from .landmark_memory import remember
 from .lidar.accumulate import KeyframeCache, accumulate
-from .lidar.detect import detect, site_from
+from .lidar.detect import detect, recentred_site
 from .lidar.imprint import LidarImprints, make_imprints
 from .lidar.keyframes import Window, sequence_keyframes, windows
 from .localize import Fix, consistent_fixes, georeference, track
@@ -150,8 +150,9 @@ def detect_queries(
     cache = cache if cache is not None else KeyframeCache(seq, cfg)
     out: list[QuerySite] = []
     for i, win in enumerate(wins):
-        imprints = make_imprints(accumulate(seq, win, cfg, cache=cache), cfg)
-        site = site_from(detect(imprints, cfg))
+        cloud = accumulate(seq, win, cfg, cache=cache)
+        imprints = make_imprints(cloud, cfg)
+        site = recentred_site(cloud, detect(imprints, cfg), cfg)
         reason = None if site is not None else "no intersection detected"
         scan = None
         if cfg.register.enabled or cfg.match.verify_geometry:
@@ -398,8 +399,9 @@ def query_window(
 ) -> WindowQuery:
     """Accumulate, detect, describe and match one window (Sec. III-B .. III-D; ``prior_xy`` and
     ``verifier``: see :func:`match_queries`)."""
-    imprints = make_imprints(accumulate(seq, window, cfg), cfg)
-    site = site_from(detect(imprints, cfg))
+    cloud = accumulate(seq, window, cfg)
+    imprints = make_imprints(cloud, cfg)
+    site = recentred_site(cloud, detect(imprints, cfg), cfg)
     scan = None
     if verifier is not None:
         scan = window_points(imprints, cfg)

@@ -185,7 +185,8 @@ class Site:
       (the OSM node for the map, the detected corner for LiDAR).
     * ``T_ref_S`` -- pose of the imprint frame in the reference frame: G for a map site (a pure
       translation to the node), L_c for a LiDAR site (the identity: the imprint is centred on and
-      aligned with the middle keyframe).
+      aligned with the middle keyframe; a translation to the detection where the imprints were
+      re-made around a far one, :func:`interkey.lidar.detect.recentred_site`).
     * ``node_id`` -- OSM node id of a map site; ``None`` for LiDAR.
     * ``modality`` -- ``"map"`` or ``"lidar"``; ``describe`` uses it only for the symmetric-
       orientation rule of Sec. III-C2 when no explicit policy is given.

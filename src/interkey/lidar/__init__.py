@@ -14,7 +14,16 @@ See ``docs/lidar.md`` for the choices made where the paper is terse.
 from __future__ import annotations
 
 from .accumulate import Cloud, KeyframeCache, KeyframePoints, accumulate, keyframe_points
-from .detect import Detection, detect, detect_site, harris_corners, refine_junction, site_from
+from .detect import (
+    Detection,
+    detect,
+    detect_site,
+    harris_corners,
+    recentred_site,
+    refine_junction,
+    site_from,
+    translated,
+)
 from .imprint import LidarImprints, centreline, make_imprints, rasterize, road_surface, thin
 from .keyframes import Window, select_keyframes, windows
 
@@ -33,10 +42,12 @@ __all__ = [
     "keyframe_points",
     "make_imprints",
     "rasterize",
+    "recentred_site",
     "refine_junction",
     "road_surface",
     "select_keyframes",
     "site_from",
     "thin",
+    "translated",
     "windows",
 ]

@@ -22,6 +22,7 @@ further.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -236,7 +237,8 @@ def detect(imprints: LidarImprints, cfg: Config) -> Detection:
 
 def site_from(detection: Detection) -> Site | None:
     """The :class:`~interkey.types.Site` of a detection (``None`` when nothing was detected):
-    road = centreline, building = building imprint, frame S = L_c (``T_ref_S`` identity)."""
+    road = centreline, building = building imprint, frame S = the imprints' frame, taken as L_c
+    (``T_ref_S`` identity; :func:`recentred_site` gives the translation of re-made imprints)."""
     if detection.position is None:
         return None
     im = detection.imprints
@@ -250,7 +252,57 @@ def site_from(detection: Detection) -> Site | None:
     )
 
 
+def translated(cloud: Cloud, offset: np.ndarray) -> Cloud:
+    """``cloud`` in the frame with L_c's axes whose origin is ``offset`` ((2,) metres in L_c):
+    every coordinate minus ``offset``, each array keeping its dtype."""
+    offset = np.asarray(offset, dtype=np.float64).reshape(2)
+
+    def move(xy: np.ndarray | None) -> np.ndarray | None:
+        return None if xy is None else (xy - offset).astype(xy.dtype, copy=False)
+
+    return dataclasses.replace(
+        cloud,
+        road=move(cloud.road),
+        building=move(cloud.building),
+        keyframe_xy=move(cloud.keyframe_xy),
+        free_space=move(cloud.free_space),
+        path_xy=move(cloud.path_xy),
+        ground=move(cloud.ground),
+    )
+
+
+def recentred_site(cloud: Cloud, detection: Detection, cfg: Config) -> Site | None:
+    """The site of ``detection`` (made from ``cloud``), on imprints re-made around the detected
+    point where it lies farther than ``cfg.lidar.recentre_beyond_m`` from the vehicle.
+
+    The imprints of a window are centred on the vehicle (S metres square, 120 by default), while
+    the descriptor samples a disk of R^o (40 m) around the intersection: a detection more than
+    S/2 - R^o (20 m) away has part of its disk outside the image, where the sensor saw road and
+    buildings that the descriptor reads as empty. The accumulated points reach farther (every
+    keyframe sees ``lidar.max_range_m``), so the imprints are made again, in the frame S with
+    L_c's axes and its origin at the detection, and the intersection is detected again there
+    (the candidate nearest S's origin, refined on the whole of its branches). ``T_ref_S`` is
+    that translation. The first site is kept where the second detection finds nothing within
+    ``lidar.refine_inner_m`` of the origin (another junction, not this one)."""
+    site = site_from(detection)
+    beyond = cfg.lidar.recentre_beyond_m
+    if site is None or beyond is None or float(np.hypot(*site.position)) <= beyond:
+        return site
+    offset = site.position
+    again = detect(make_imprints(translated(cloud, offset), cfg), cfg)
+    if again.position is None or float(np.hypot(*again.position)) > cfg.lidar.refine_inner_m:
+        return site
+    return Site(
+        road=again.imprints.skeleton,
+        building=again.imprints.building,
+        resolution=again.imprints.resolution,
+        position=np.asarray(again.position, dtype=np.float64),
+        T_ref_S=SE2(float(offset[0]), float(offset[1]), 0.0),
+        modality="lidar",
+    )
+
+
 def detect_site(cloud: Cloud, cfg: Config) -> Site | None:
-    """Imprints, detection and site of an accumulated cloud in one call (Sec. III-B); ``None``
-    when the window shows no intersection."""
-    return site_from(detect(make_imprints(cloud, cfg), cfg))
+    """Imprints, detection and site of an accumulated cloud in one call (Sec. III-B, with
+    :func:`recentred_site`); ``None`` when the window shows no intersection."""
+    return recentred_site(cloud, detect(make_imprints(cloud, cfg), cfg), cfg)
