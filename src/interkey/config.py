@@ -180,7 +180,7 @@ class LidarConfig(_Section):
         None, "ignore intersection candidates farther than this from the vehicle, metres (null: any)", min=0.0
     )
     recentre_beyond_m: float | None = _f(
-        20.0,
+        40.0,
         "a detection farther than this from the vehicle is described on imprints re-made around it, "
         "metres (null: the paper's imprints around the vehicle)",
         min=0.0,

@@ -278,7 +278,9 @@ def recentred_site(cloud: Cloud, detection: Detection, cfg: Config) -> Site | No
     The imprints of a window are centred on the vehicle (S metres square, 120 by default), while
     the descriptor samples a disk of R^o (40 m) around the intersection: a detection more than
     S/2 - R^o (20 m) away has part of its disk outside the image, where the sensor saw road and
-    buildings that the descriptor reads as empty. The accumulated points reach farther (every
+    buildings that the descriptor reads as empty; the default, 40 m, re-makes them where half
+    the radius or more is cut (from 20 m on it gained no more in the benchmark and cost more,
+    ``docs/lidar.md``). The accumulated points reach farther (every
     keyframe sees ``lidar.max_range_m``), so the imprints are made again, in the frame S with
     L_c's axes and its origin at the detection, and the intersection is detected again there
     (the candidate nearest S's origin, refined on the whole of its branches). ``T_ref_S`` is
