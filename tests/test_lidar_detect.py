@@ -4,6 +4,7 @@ junction centres."""
 from __future__ import annotations
 
 import dataclasses
+import importlib
 
 import cv2
 import numpy as np
@@ -370,3 +371,22 @@ def test_translated_moves_every_coordinate_and_keeps_dtypes():
     assert moved.free_space.dtype == np.float32
     assert moved.path_xy is None and moved.ground is None
     assert moved.centre == 5 and np.array_equal(moved.building_source, [0])
+
+
+def test_far_site_kept_where_the_second_detection_finds_another_junction(monkeypatch):
+    """Where the detection on the re-made imprints lies farther than ``refine_inner_m`` from
+    their origin (another junction, not the one detected first), or finds nothing, the first
+    site stands: the vehicle-centred imprints and the identity ``T_ref_S``."""
+    # The package's `detect` (the function) hides the module of that name as an attribute.
+    detect_mod = importlib.import_module("interkey.lidar.detect")
+
+    cloud = junction_cloud(FOUR_WAY, centre=(43.0, 13.0), rotation_deg=17.0, length=70.0, seed=3)
+    first = detect(make_imprints(cloud, CFG), CFG)
+    for elsewhere in (np.array([CFG.lidar.refine_inner_m + 1.0, 0.0]), None):
+        monkeypatch.setattr(
+            detect_mod, "detect", lambda im, cfg, p=elsewhere: dataclasses.replace(first, position=p)
+        )
+        site = detect_mod.recentred_site(cloud, first, CFG)
+        assert site is not None and site.T_ref_S == SE2.identity()
+        assert np.array_equal(site.position, first.position)
+        assert site.road is first.imprints.skeleton
