@@ -62,6 +62,9 @@ VARIANTS: dict[str, Variant] = {
     "eq. 3 along nearly parallel lines (the paper)": {"describe": {"min_crossing_angle_deg": 0.0}},
     "road surface opened with a 1 m disk (before the driveway change)": {"lidar": {"opening_radius_m": 1.0}},
     "no ground veto (before the veto change)": {"lidar": {"veto_labels": ()}},
+    "far detections on the vehicle's imprints (before the far-detection change)": {
+        "lidar": {"recentre_beyond_m": None}
+    },
     "paper-preset database (dir. 2 off)": {"roads": {"preset": "paper"}},
     "paper (preset, refinement, verification, registration, agreeing fixes off)": {
         "roads": {"preset": "paper"},

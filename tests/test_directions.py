@@ -44,6 +44,7 @@ def test_only_the_lidar_variants_change_the_detections_and_each_changes_what_it_
         "parking counts as road (before the parking change)",
         "road surface opened with a 1 m disk (before the driveway change)",
         "no ground veto (before the veto change)",
+        "far detections on the vehicle's imprints (before the far-detection change)",
     }
     for name, variant in VARIANTS.items():
         cfg = with_overrides(base, variant)
