@@ -32,7 +32,7 @@ from .database import Database
 from .errors import InterkeyError, SequenceError
 from .geo import SE2
 from .landmark_memory import remember
-from .lidar.accumulate import KeyframeCache, accumulate
+from .lidar.accumulate import Cloud, KeyframeCache, accumulate
 from .lidar.detect import detect, recentred_site
 from .lidar.imprint import LidarImprints, make_imprints
 from .lidar.keyframes import Window, sequence_keyframes, windows
@@ -124,6 +124,14 @@ def window_points(imprints: LidarImprints, cfg: Config) -> ScanPoints:
     return ScanPoints.from_imprints(imprints.skeleton, imprints.building, imprints.resolution, cfg.register)
 
 
+def window_site(cloud: Cloud, cfg: Config) -> tuple[LidarImprints, Site | None]:
+    """The imprints of a window's accumulated ``cloud`` (frame L_c) and the site detected on them
+    (Sec. III-B; re-made around a far detection, :func:`~interkey.lidar.detect.recentred_site`);
+    the site is ``None`` when the window shows no intersection."""
+    imprints = make_imprints(cloud, cfg)
+    return imprints, recentred_site(cloud, detect(imprints, cfg), cfg)
+
+
 def detect_queries(
     seq: ScanSequence,
     cfg: Config,
@@ -150,9 +158,7 @@ def detect_queries(
     cache = cache if cache is not None else KeyframeCache(seq, cfg)
     out: list[QuerySite] = []
     for i, win in enumerate(wins):
-        cloud = accumulate(seq, win, cfg, cache=cache)
-        imprints = make_imprints(cloud, cfg)
-        site = recentred_site(cloud, detect(imprints, cfg), cfg)
+        imprints, site = window_site(accumulate(seq, win, cfg, cache=cache), cfg)
         reason = None if site is not None else "no intersection detected"
         scan = None
         if cfg.register.enabled or cfg.match.verify_geometry:
@@ -399,9 +405,7 @@ def query_window(
 ) -> WindowQuery:
     """Accumulate, detect, describe and match one window (Sec. III-B .. III-D; ``prior_xy`` and
     ``verifier``: see :func:`match_queries`)."""
-    cloud = accumulate(seq, window, cfg)
-    imprints = make_imprints(cloud, cfg)
-    site = recentred_site(cloud, detect(imprints, cfg), cfg)
+    imprints, site = window_site(accumulate(seq, window, cfg), cfg)
     scan = None
     if verifier is not None:
         scan = window_points(imprints, cfg)

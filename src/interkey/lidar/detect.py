@@ -278,13 +278,15 @@ def recentred_site(cloud: Cloud, detection: Detection, cfg: Config) -> Site | No
     The imprints of a window are centred on the vehicle (S metres square, 120 by default), while
     the descriptor samples a disk of R^o (40 m) around the intersection: a detection more than
     S/2 - R^o (20 m) away has part of its disk outside the image, where the sensor saw road and
-    buildings that the descriptor reads as empty; the default, 40 m, re-makes them where half
-    the radius or more is cut (from 20 m on it gained no more in the benchmark and cost more,
-    ``docs/lidar.md``). The accumulated points reach farther (every
-    keyframe sees ``lidar.max_range_m``), so the imprints are made again, in the frame S with
-    L_c's axes and its origin at the detection, and the intersection is detected again there
-    (the candidate nearest S's origin, refined on the whole of its branches). ``T_ref_S`` is
-    that translation. The first site is kept where the second detection finds nothing within
+    buildings that the descriptor reads as empty. The default, 40 m, re-makes the imprints
+    where half the radius or more is cut (from 20 m on it gained no more in the benchmark and
+    cost more, ``docs/lidar.md``).
+
+    The accumulated points reach farther than the image (every keyframe sees
+    ``lidar.max_range_m``), so the imprints are made again, in the frame S with L_c's axes and
+    its origin at the detection, and the intersection is detected again there (the candidate
+    nearest S's origin, refined on the whole of its branches). ``T_ref_S`` is that translation.
+    The first site is kept where the second detection finds nothing within
     ``lidar.refine_inner_m`` of the origin (another junction, not this one)."""
     site = site_from(detection)
     beyond = cfg.lidar.recentre_beyond_m
