@@ -32,9 +32,9 @@ from .database import Database
 from .errors import InterkeyError, SequenceError
 from .geo import SE2
 from .landmark_memory import remember
-from .lidar.accumulate import Cloud, KeyframeCache, accumulate
-from .lidar.detect import detect, recentred_site
-from .lidar.imprint import LidarImprints, make_imprints
+from .lidar.accumulate import KeyframeCache, accumulate
+from .lidar.detect import window_site
+from .lidar.imprint import LidarImprints
 from .lidar.keyframes import Window, sequence_keyframes, windows
 from .localize import Fix, consistent_fixes, georeference, track
 from .match import Candidate, Matcher, SiteMatch
@@ -122,14 +122,6 @@ def window_points(imprints: LidarImprints, cfg: Config) -> ScanPoints:
     """The window's centreline and building points (frame L_c, thinned by ``register``) that the
     registration and the geometric verification align with the map."""
     return ScanPoints.from_imprints(imprints.skeleton, imprints.building, imprints.resolution, cfg.register)
-
-
-def window_site(cloud: Cloud, cfg: Config) -> tuple[LidarImprints, Site | None]:
-    """The imprints of a window's accumulated ``cloud`` (frame L_c) and the site detected on them
-    (Sec. III-B; re-made around a far detection, :func:`~interkey.lidar.detect.recentred_site`);
-    the site is ``None`` when the window shows no intersection."""
-    imprints = make_imprints(cloud, cfg)
-    return imprints, recentred_site(cloud, detect(imprints, cfg), cfg)
 
 
 def detect_queries(

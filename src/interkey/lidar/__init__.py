@@ -23,6 +23,7 @@ from .detect import (
     refine_junction,
     site_from,
     translated,
+    window_site,
 )
 from .imprint import LidarImprints, centreline, make_imprints, rasterize, road_surface, thin
 from .keyframes import Window, select_keyframes, windows
@@ -49,5 +50,6 @@ __all__ = [
     "site_from",
     "thin",
     "translated",
+    "window_site",
     "windows",
 ]

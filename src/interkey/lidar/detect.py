@@ -306,7 +306,14 @@ def recentred_site(cloud: Cloud, detection: Detection, cfg: Config) -> Site | No
     )
 
 
+def window_site(cloud: Cloud, cfg: Config) -> tuple[LidarImprints, Site | None]:
+    """The imprints of a window's accumulated ``cloud`` (frame L_c) and the site detected on them
+    (Sec. III-B; re-made around a far detection, :func:`recentred_site`); the site is ``None``
+    when the window shows no intersection."""
+    imprints = make_imprints(cloud, cfg)
+    return imprints, recentred_site(cloud, detect(imprints, cfg), cfg)
+
+
 def detect_site(cloud: Cloud, cfg: Config) -> Site | None:
-    """Imprints, detection and site of an accumulated cloud in one call (Sec. III-B, with
-    :func:`recentred_site`); ``None`` when the window shows no intersection."""
-    return recentred_site(cloud, detect(make_imprints(cloud, cfg), cfg), cfg)
+    """The site of :func:`window_site` alone, for callers that do not need the imprints."""
+    return window_site(cloud, cfg)[1]
