@@ -60,6 +60,9 @@ VARIANTS: dict[str, Variant] = {
     "road up to R^o = 40 m (dir. 1 off)": {"describe": {"road_reach_m": None}},
     "branches in any direction (eq. 3's, the paper)": {"describe": {"branch_max_angle_deg": None}},
     "eq. 3 along nearly parallel lines (the paper)": {"describe": {"min_crossing_angle_deg": 0.0}},
+    "eq. 3's map lines through the whole branches' centroids (the paper)": {
+        "describe": {"map_line_reach_m": None}
+    },
     "road surface opened with a 1 m disk (before the driveway change)": {"lidar": {"opening_radius_m": 1.0}},
     "no ground veto (before the veto change)": {"lidar": {"veto_labels": ()}},
     "far detections on the vehicle's imprints (before the far-detection change)": {

@@ -73,6 +73,7 @@ ADDITIONS = (
     ("road within 20 m", {"describe": {"road_reach_m": None}}),
     ("branches run outward", {"describe": {"branch_max_angle_deg": None}}),
     ("eq. 3 only where lines cross", {"describe": {"min_crossing_angle_deg": 0.0}}),
+    ("eq. 3's map lines through the branches' first 25 m", {"describe": {"map_line_reach_m": None}}),
 )
 """Each addition to the paper and the setting that restores the paper's behaviour."""
 

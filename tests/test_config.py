@@ -56,6 +56,7 @@ def test_dump_round_trips() -> None:
         ("keyframes:\n  window: 20\n", "keyframes.window"),
         ("roads:\n  preset: motorways\n", "roads.preset"),
         ("describe:\n  inner_radius_m: 50\n", "describe.inner_radius_m"),
+        ("describe:\n  map_line_reach_m: 10.5\n", "describe.map_line_reach_m"),
     ],
 )
 def test_bad_values_name_the_key(tmp_path: Path, text: str, key: str) -> None:

@@ -267,8 +267,11 @@ def test_kitti00_map(shared_data):
     # One keypoint per branch: 8 four-way junctions x 4 + 31 T and Y junctions x 3.
     assert described.sum() == 39 and len(db) == 128
     paper = build_database(data, Config(describe=DescribeConfig(map_orientations="characteristic")))
-    assert len(paper) == 63  # the paper's rule: 8 symmetric four-way junctions x 4 keypoints, 31 x 1
-    assert db.info()["symmetric_share"] == "0.205"
+    # The paper's rule: 9 symmetric four-way junctions x 4 keypoints, 30 x 1. With the paper's
+    # branch lines on the map (map_line_reach_m: null) one four-way junction's refined point lies
+    # 0.23 m off its node, not 0.17 m: its summary vector then exceeds tau^s (63 keypoints).
+    assert len(paper) == 66
+    assert db.info()["symmetric_share"] == "0.231"
     # Refined points stay within R^i of their OSM node.
     node_of = dict(zip(db.site_node_id.tolist(), db.site_xy, strict=True))
     off = np.array([np.linalg.norm(xy - node_of[int(n)]) for n, xy in zip(db.node_id, db.xy, strict=True)])

@@ -255,3 +255,50 @@ def test_a_side_road_too_short_to_be_a_branch_leaves_the_point_at_the_junction()
     assert np.linalg.norm(ours.refined) < 0.5
     paper = mitigate_site(site, DescribeConfig(min_crossing_angle_deg=0.0))
     assert np.linalg.norm(paper.refined) > 9.0
+
+
+def _curved_side_road_site(bend_m: float, modality: str = "map") -> Site:
+    """A site: a straight road along y through the node, and a side road leaving the node at
+    150 degrees that turns north ``bend_m`` metres from it (a side road curving away)."""
+    site = synthetic_site(_deg(0), buildings=None, modality=modality, position_m=(0.0, 0.0))
+    road = np.zeros(site.road.shape, np.uint8)
+    bend = bend_m * np.array([math.cos(_deg(150)[0]), math.sin(_deg(150)[0])])
+    for line in ([[0.0, -45.0], [0.0, 45.0]], [[0.0, 0.0], bend, bend + np.array([0.0, 40.0])]):
+        _polyline(road, np.array(line, dtype=float), site.size, site.resolution, closed=False)
+    return dataclasses.replace(site, road=road.astype(bool))
+
+
+@pytest.mark.parametrize("bend_m", [25.0, 28.0])
+def test_a_map_side_road_curving_away_leaves_the_point_at_the_node(bend_m: float) -> None:
+    """The side road's line through the centroid of its whole branch (10-40 m) is a chord that
+    crosses the straight road metres south of the node, and the straight road's two parallel
+    branches cannot hold the point along it: the paper's refined point runs 3.5-5.5 m along the
+    road. Through the mean of the branch's pixels within 25 m, the line meets the node."""
+    site = _curved_side_road_site(bend_m)
+    assert DescribeConfig().map_line_reach_m == 25.0
+    ours = mitigate_site(site, DescribeConfig())
+    assert ours.ok and len(ours.branches) == 3
+    assert np.linalg.norm(ours.refined) < 0.2
+    paper = mitigate_site(site, DescribeConfig(map_line_reach_m=None))
+    assert paper.ok and len(paper.branches) == 3
+    assert paper.refined[1] < -3.5 and abs(paper.refined[0]) < 0.2
+
+
+def test_the_line_point_is_the_mean_of_a_map_branch_within_the_reach() -> None:
+    """A map branch's line point is the mean of its pixels within the reach of rho_I: on the
+    straight branch along +y from 10 to 40 m, the pixels from 10 to 25 m, so (0, 17.5) to within
+    a pixel, where its centroid is (0, 25). With no reach, and on a LiDAR site, there is no line
+    point and eq. 3's line runs through the centroid (the paper)."""
+    site = _curved_side_road_site(30.0)
+    ours = mitigate_site(site, DescribeConfig())
+    north = [b for b in ours.branches if abs(b.start[0]) < 1.0 and b.start[1] > 0.0]
+    assert len(north) == 1
+    assert north[0].through == pytest.approx([0.0, 17.5], abs=0.2)
+    assert north[0].centroid == pytest.approx([0.0, 25.0], abs=0.2)
+    for paper in (
+        mitigate_site(site, DescribeConfig(map_line_reach_m=None)),
+        mitigate_site(_curved_side_road_site(30.0, modality="lidar"), DescribeConfig()),
+    ):
+        assert len(paper.branches) == 3
+        assert all(b.line_point is None for b in paper.branches)
+        assert [b.through.tolist() for b in paper.branches] == [b.centroid.tolist() for b in paper.branches]

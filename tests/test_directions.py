@@ -66,6 +66,7 @@ def test_only_selects_the_defaults_and_the_variants_named() -> None:
         "registration off (dir. 5)",
         "branches in any direction (eq. 3's, the paper)",
         "eq. 3 along nearly parallel lines (the paper)",
+        "eq. 3's map lines through the whole branches' centroids (the paper)",
     ]
     assert few[DEFAULTS] == {}
     with pytest.raises(ValueError, match="'no such row'"):

@@ -249,15 +249,17 @@ def test_yaw_turns_put_zero_first_and_are_off_at_zero_degrees():
     np.testing.assert_allclose(got, [0.0, 1.5, -1.5, 3.0, -3.0])
 
 
-ROAD_TO_R_O = {"describe": {"road_reach_m": None}}
+ROAD_TO_R_O = {"describe": {"road_reach_m": None, "map_line_reach_m": None}}
 
 
 def _road_to_outer_radius() -> Config:
     """The defaults with the road imprint drawn to R^o (``describe.road_reach_m: null``, the paper):
     a turn of a few degrees moves the outer rings' cells under the long branches, which is what the
-    refinement tests below measure; the default 20 m cut leaves few road bits out there."""
+    refinement tests below measure; the default 20 m cut leaves few road bits out there. Map and
+    LiDAR sites draw eq. 3's lines alike (``map_line_reach_m: null``), so that the turn is the
+    only difference between them."""
     c = Config()
-    return c.replace(describe=dataclasses.replace(c.describe, road_reach_m=None))
+    return c.replace(describe=dataclasses.replace(c.describe, road_reach_m=None, map_line_reach_m=None))
 
 
 def test_orientation_refinement_recovers_a_characteristic_orientation_a_few_degrees_off():

@@ -225,6 +225,16 @@ class DescribeConfig(_Section):
         min=0.0,
         max=180.0,
     )
+    map_line_reach_m: float | None = _f(
+        25.0,
+        "a map site's eq. 3 line of a branch runs from its start through the mean of its pixels within "
+        "this distance of rho_I (beyond the paper): the map draws every branch out to R^o, where the "
+        "sensor saw it 20-40 m deep, and a side road that curves away beyond the first metres turns "
+        "the line through the whole branch's centroid off the junction; LiDAR sites keep the paper's "
+        "line (their branches end where the sensor's view does); null: the paper's line on the map too",
+        min=0.0,
+        max=500.0,
+    )
     min_crossing_angle_deg: float = _f(
         20.0,
         "eq. 3 moves the refined point only along directions in which its branch lines cross at "
@@ -817,6 +827,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
         "map_orientations": "characteristic",
         "road_reach_m": None,
         "branch_max_angle_deg": None,
+        "map_line_reach_m": None,
         "min_crossing_angle_deg": 0.0,
     },
     "match": {
@@ -1055,6 +1066,12 @@ def _cross_check(cfg: Config) -> None:
         raise ConfigError("'keyframes.window' must be odd so that a middle keyframe exists")
     if cfg.describe.inner_radius_m >= cfg.describe.outer_radius_m:
         raise ConfigError("'describe.inner_radius_m' must be smaller than 'describe.outer_radius_m'")
+    reach = cfg.describe.map_line_reach_m
+    if reach is not None and reach < cfg.describe.inner_radius_m + 1.0:
+        raise ConfigError(
+            "'describe.map_line_reach_m' must be at least 1 m beyond 'describe.inner_radius_m' "
+            "(the branch lines of eq. 3 need pixels beyond the inner circle), or null"
+        )
     if 2 * cfg.describe.outer_radius_m > cfg.image.size_m:
         raise ConfigError("'describe.outer_radius_m' must fit in the imprint (2 R^o <= image.size_m)")
     if cfg.database.overlap_m is not None and cfg.database.overlap_m < 1.1 * cfg.image.size_m / 2:

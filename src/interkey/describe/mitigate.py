@@ -20,10 +20,13 @@ Both modalities hand in a :class:`~interkey.types.Site`; this step makes them co
    of a dual road, 13-15 m from a LiDAR detection that lies a few metres off the node) runs
    across the radial; as a branch it pulls the refined point half-way to it.
 2. **Refined point (eq. 3).** Each branch gives a line through its start point (its pixel nearest
-   the inner circle) and its centroid (the mean of its pixel centres). The refined point is the
-   minimiser of the summed squared perpendicular distances to these lines over the disk A^i
-   (radius R^i around rho_I). When the unconstrained minimiser lies outside the disk, the exact
-   constrained minimiser on its boundary is found (the trust-region condition
+   the inner circle) and its centroid (the mean of its pixel centres). Beyond the paper
+   (``map_line_reach_m``, default 25 m; null: the paper), a map branch's line runs through the
+   mean of its pixels within that distance of rho_I instead: the map draws a side road out to
+   R^o, and where it curves away the whole branch's centroid turns the line off the junction.
+   The refined point is the minimiser of the summed squared perpendicular distances to these
+   lines over the disk A^i (radius R^i around rho_I). When the unconstrained minimiser lies
+   outside the disk, the exact constrained minimiser on its boundary is found (the trust-region condition
    (A + lambda I) q = g, |q| = R^i, solved for lambda >= 0 by bisection); when the lines are all
    parallel the minimiser nearest rho_I is taken.
 3. **Refined road imprint (eq. 4).** The road imprint outside the disk is copied, the disk is
@@ -67,11 +70,20 @@ class Branch:
     * ``start`` -- (2,) float64, metres, frame S: the branch pixel nearest the inner circle.
     * ``centroid`` -- (2,) float64, metres, frame S: the mean of the branch's pixel centres.
     * ``pixels`` -- (P, 2) int64 (row, col) of the branch's pixels in the imprint.
+    * ``line_point`` -- (2,) float64, metres, frame S: the second point of the branch's line in
+      eq. 3, the mean of its pixel centres within ``line_reach_m`` of rho_I
+      (:func:`find_branches`); ``None``: the centroid, as in the paper.
     """
 
     start: np.ndarray
     centroid: np.ndarray
     pixels: np.ndarray
+    line_point: np.ndarray | None = None
+
+    @property
+    def through(self) -> np.ndarray:
+        """(2,) float64 metres, frame S: where eq. 3's line through ``start`` goes."""
+        return self.centroid if self.line_point is None else self.line_point
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +127,12 @@ class Mitigation:
         """(B, 2) float64 branch centroids, metres, frame S."""
         return np.array([b.centroid for b in self.branches], dtype=float).reshape(-1, 2)
 
+    @property
+    def throughs(self) -> np.ndarray:
+        """(B, 2) float64 second points of the branch lines of eq. 3 (:attr:`Branch.through`),
+        metres, frame S."""
+        return np.array([b.through for b in self.branches], dtype=float).reshape(-1, 2)
+
 
 def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = None) -> Mitigation:
     """Discrepancy mitigation of one site (Sec. III-C1, eqs. 3-5).
@@ -137,13 +155,14 @@ def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = No
         outer_radius_m=cfg.outer_radius_m,
         min_length_m=cfg.min_branch_length_m,
         max_angle_deg=cfg.branch_max_angle_deg,
+        line_reach_m=cfg.map_line_reach_m if site.modality == "map" else None,
     )
     if len(branches) < 2:
         return Mitigation(position, site.resolution, branches, None, None, None, REASON_FEW_BRANCHES)
     starts = np.array([b.start for b in branches])
-    centroids = np.array([b.centroid for b in branches])
+    throughs = np.array([b.through for b in branches])
     refined = refine_point(
-        starts, centroids, position, cfg.inner_radius_m, min_angle_deg=cfg.min_crossing_angle_deg
+        starts, throughs, position, cfg.inner_radius_m, min_angle_deg=cfg.min_crossing_angle_deg
     )
     refined_road = refine_road(road, position, site.resolution, cfg.inner_radius_m, refined, starts)
     building = cast_rays(np.asarray(site.building, dtype=bool), refined, site.resolution, reach)
@@ -166,13 +185,17 @@ def find_branches(
     outer_radius_m: float,
     min_length_m: float,
     max_angle_deg: float | None = None,
+    line_reach_m: float | None = None,
 ) -> tuple[Branch, ...]:
     """The branches of a road imprint around ``position`` (see the module docstring).
 
     ``road`` (M, M) bool, 1 px wide; ``position`` (2,) metres, frame S. Lengths are measured as
     pixel counts times the resolution (a diagonal line reads up to sqrt(2) short).
     ``max_angle_deg``: a branch runs within this angle of the outward radial (:func:`runs_outward`;
-    ``None``: any direction, the paper)."""
+    ``None``: any direction, the paper). ``line_reach_m``: each branch's
+    :attr:`Branch.line_point` is the mean of its pixels within this distance of ``position``
+    (``None``, or a reach at or beyond ``outer_radius_m``: no line point, eq. 3 uses the
+    centroid)."""
     m = road.shape[0]
     centre = metric_to_pixel(position, m, resolution)[0]  # continuous (row, col)
     half = math.ceil(outer_radius_m / resolution) + 2
@@ -221,7 +244,13 @@ def find_branches(
         start, centroid = metric[first].copy(), metric.mean(axis=0)
         if max_angle_deg is not None and not runs_outward(start, centroid, position, max_angle_deg):
             continue
-        out.append(Branch(start=start, centroid=centroid, pixels=pix))
+        line_point = None
+        if line_reach_m is not None and line_reach_m < outer_radius_m:
+            # The configuration keeps the reach beyond R^i, so the start (within RIM_PX of the
+            # inner circle) and its neighbours are always among these pixels.
+            close = d2[bounds[k] : bounds[k + 1]] <= (line_reach_m / resolution) ** 2
+            line_point = metric[close].mean(axis=0)
+        out.append(Branch(start=start, centroid=centroid, pixels=pix, line_point=line_point))
     out.sort(key=lambda b: math.atan2(b.start[1] - position[1], b.start[0] - position[0]))
     return tuple(out)
 

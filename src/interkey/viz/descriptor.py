@@ -122,14 +122,14 @@ def _draw_site(ax: Axes, p: Panel, cfg: DescribeConfig) -> None:
     ax.add_patch(Circle(tuple(mit.position), ri, fill=False, ec="tab:orange", ls="--", lw=1.2))
     ori = determine_orientation(c, mit.centroids, d.symmetry_threshold, "all")
     for b, v in zip(mit.branches, ori.branch_vectors, strict=True):
-        u = b.centroid - b.start
+        u = b.through - b.start
         u = u / (np.linalg.norm(u) or 1.0)
-        # From a little beyond the refined point to past the centroid: the part eq. 3 uses.
+        # From a little beyond the refined point to past the line's second point: what eq. 3 uses.
         t = np.array(
-            [-1.2 * float(np.linalg.norm(b.start - c)), 2.0 * float(np.linalg.norm(b.centroid - b.start))]
+            [-1.2 * float(np.linalg.norm(b.start - c)), 2.0 * float(np.linalg.norm(b.through - b.start))]
         )
         ax.plot(b.start[0] + t * u[0], b.start[1] + t * u[1], color="m", lw=1.4, ls=(0, (4, 3)), zorder=4)
-        ax.plot(*b.centroid, "o", color="m", ms=4)
+        ax.plot(*b.through, "o", color="m", ms=4)
         ax.plot(*b.start, "s", color="m", ms=4)
         ax.annotate(
             "",
@@ -149,7 +149,7 @@ def _draw_site(ax: Axes, p: Panel, cfg: DescribeConfig) -> None:
     ax.plot([], [], color=_ROAD, lw=3, label="refined road imprint")
     ax.plot([], [], color=_BUILDING, lw=3, label="buildings, ray cast from the refined point")
     ax.plot([], [], color=_OCCLUDED, lw=3, label="occluded building outlines (not sampled)")
-    ax.plot([], [], color="m", ls="--", label="branch lines (start \u25a0, centroid \u25cf)")
+    ax.plot([], [], color="m", ls="--", label="branch lines of eq. 3 (start \u25a0, second point \u25cf)")
     ax.plot([], [], color="gold", lw=2, label="branch orientations")
     ax.plot([], [], color="red", lw=2.5, label="characteristic orientation")
     ax.plot([], [], color="tab:orange", ls="--", label=f"discrepant region (R$^i$ = {ri:g} m)")
