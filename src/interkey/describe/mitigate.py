@@ -127,12 +127,6 @@ class Mitigation:
         """(B, 2) float64 branch centroids, metres, frame S."""
         return np.array([b.centroid for b in self.branches], dtype=float).reshape(-1, 2)
 
-    @property
-    def throughs(self) -> np.ndarray:
-        """(B, 2) float64 second points of the branch lines of eq. 3 (:attr:`Branch.through`),
-        metres, frame S."""
-        return np.array([b.through for b in self.branches], dtype=float).reshape(-1, 2)
-
 
 def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = None) -> Mitigation:
     """Discrepancy mitigation of one site (Sec. III-C1, eqs. 3-5).
