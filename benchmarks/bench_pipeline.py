@@ -4,14 +4,16 @@ A drive through the embedded town is simulated first (not timed) and its keyfram
 memory, so the numbers are those of a system that receives scans from a sensor: for each window,
 accumulate (one new keyframe enters the cache, as in steady state), imprint (rasterise, close /
 open, thin, prune), detect, describe (every branch orientation, the default, each turned by the
-orientation refinement's turns), query (top-10 over all of them against the town's database, in
-one pass; its pool of ``match.verify_pool`` with geometric verification), verify (the geometric
-verification of that pool, ``match.verify_geometry``: a rough fit of every candidate, the
-registration of the best few), register (the window's centreline and building points thinned and
-aligned with the map around the true pose, ``register.enabled``; the Kalman update after it is a
-few 3 x 3 products and not timed).
+orientation refinement's turns, all of them with the offset search's building shifts), query
+(top-10 over all of them against the town's database, in one pass; its pool of
+``match.verify_pool`` with geometric verification), verify (the geometric verification of that
+pool, ``match.verify_geometry``: a rough fit of every candidate, the registration of the best
+few), register (the window's centreline and building points thinned and aligned with the map
+around the true pose, ``register.enabled``; the Kalman update after it is a few 3 x 3 products
+and not timed).
 
-    python -m benchmarks.bench_pipeline [--length 1500] [--seed 0] [--yaw-search DEG] [--no-verify]
+    python -m benchmarks.bench_pipeline [--length 1500] [--seed 0] [--yaw-search DEG] [--shift M]
+        [--no-verify]
 
 Prints the median and the 90th percentile of each stage and of their sum, and the machine.
 """
@@ -39,7 +41,7 @@ from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect, recentred_site
 from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
-from interkey.match import Matcher, SiteMatch, yaw_turns
+from interkey.match import Matcher, SiteMatch, building_shifts, yaw_turns
 from interkey.osm.read import read_map
 from interkey.pipeline import wants_map_geometry, window_points
 from interkey.sim.town import write_town
@@ -82,6 +84,9 @@ def main() -> None:
     ap.add_argument(
         "--yaw-search", type=float, default=None, help="match.yaw_search_deg (default: the configuration's)"
     )
+    ap.add_argument(
+        "--shift", type=float, default=None, help="match.building_shift_m (default: the configuration's)"
+    )
     ap.add_argument("--no-verify", action="store_true", help="match.verify_geometry off")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -91,6 +96,8 @@ def main() -> None:
     cfg = Config()
     if args.yaw_search is not None:
         cfg = cfg.replace(match=dataclasses.replace(cfg.match, yaw_search_deg=args.yaw_search))
+    if args.shift is not None:
+        cfg = cfg.replace(match=dataclasses.replace(cfg.match, building_shift_m=args.shift))
     if args.no_verify:
         cfg = cfg.replace(match=dataclasses.replace(cfg.match, verify_geometry=False))
     with TemporaryDirectory() as tmp:
@@ -99,9 +106,11 @@ def main() -> None:
     matcher = Matcher(db, cfg)
     method = matcher.method
     # As the pipeline does: the query in every branch orientation (or eq. 6's only), each turned
-    # by the orientation refinement's turns, top-10 over all of them in one pass.
+    # by the orientation refinement's turns and made with the offset search's building shifts,
+    # top-10 over all of them in one pass.
     policy = "every-branch" if cfg.match.query_orientations == "every-branch" else "smallest-angle"
     turns = yaw_turns(cfg.match)
+    shifts = building_shifts(cfg.match)
     sim = SimulatedSequence.random(data, args.length, cfg.sim)
     keyframes = select_keyframes(sim.odometry, cfg.keyframes)
     seq = _Recorded(sim, keyframes)
@@ -123,7 +132,8 @@ def main() -> None:
         site = _timed(lambda c=cloud, d=detection: recentred_site(c, d, cfg), stages["recentre"])
         if site is not None:
             desc = _timed(
-                lambda s=site: method.describe(s, symmetric_policy=policy, turns=turns), stages["describe"]
+                lambda s=site: method.describe(s, symmetric_policy=policy, turns=turns, shifts=shifts),
+                stages["describe"],
             )
             if desc.ok:
                 bits = np.stack([kp.bits for kp in desc.keypoints])
@@ -150,6 +160,7 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one thread used")
     print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")
     print(f"orientation refinement: {cfg.match.yaw_search_deg:g} degrees, {len(turns)} turns per orientation")
+    print(f"offset search: {cfg.match.building_shift_m:g} m, {len(shifts)} building shifts per description")
     if verifier is not None:
         m = cfg.match
         print(f"geometric verification: pool {pool}, {m.verify_registrations} registrations per query")

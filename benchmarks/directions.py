@@ -53,6 +53,7 @@ VARIANTS: dict[str, Variant] = {
     "verification without the descriptor fallback": {"match": {"verify_fallback": False}},
     "landmark memory off (each window alone)": {"match": {"landmark_memory": 0}},
     "orientation refinement off (dir. 3)": {"match": {"yaw_search_deg": 0.0}},
+    "offset search off (buildings not shifted against the road)": {"match": {"building_shift_m": 0.0}},
     "registration off (dir. 5)": {"register": {"enabled": False}},
     "lost-track rule off": {"register": {"lost_after": 0}},
     "hold rule off (restart at once)": {"register": {"restart_after_m": 0.0}},
@@ -71,7 +72,7 @@ VARIANTS: dict[str, Variant] = {
     "paper-preset database (dir. 2 off)": {"roads": {"preset": "paper"}},
     "paper (preset, refinement, verification, registration, agreeing fixes off)": {
         "roads": {"preset": "paper"},
-        "match": {"yaw_search_deg": 0.0, "verify_geometry": False},
+        "match": {"yaw_search_deg": 0.0, "building_shift_m": 0.0, "verify_geometry": False},
         "register": {"enabled": False},
         "localize": {"min_agreeing": 1},
     },

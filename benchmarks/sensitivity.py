@@ -63,6 +63,7 @@ ADDITIONS = (
     ("map keypoints in every branch orientation", {"describe": {"map_orientations": "characteristic"}}),
     ("every-branch query", {"match": {"query_orientations": "characteristic"}}),
     ("orientation refinement", {"match": {"yaw_search_deg": 0.0}}),
+    ("offset search", {"match": {"building_shift_m": 0.0}}),
     ("distinct candidates", {"match": {"distinct_candidates": False}}),
     ("ratio test", {"match": {"ratio": None}}),
     ("geometric verification", {"match": {"verify_geometry": False}}),

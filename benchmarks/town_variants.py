@@ -53,6 +53,12 @@ STUDIES: dict[str, dict[str, Variant]] = {
         "yaw search 2.8 deg, 2 steps": {"match": {"yaw_search_deg": 2.8, "yaw_search_steps": 2}},
         "yaw search 5.6 deg, 4 steps": {"match": {"yaw_search_deg": 5.6, "yaw_search_steps": 4}},
     },
+    "offset": {
+        "offset search off (paper)": {"match": {"building_shift_m": 0.0}},
+        "buildings shifted 2 m, 8 directions": {"match": {"building_shift_m": 2.0}},
+        "buildings shifted 3 m, 8 directions": {"match": {"building_shift_m": 3.0}},
+        "buildings shifted 4 m, 8 directions": {"match": {"building_shift_m": 4.0}},
+    },
     "retrievability": {
         "paper road preset": {"roads": {"preset": "paper"}},
         "drive road preset": {"roads": {"preset": "drive"}},

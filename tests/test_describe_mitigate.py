@@ -302,3 +302,30 @@ def test_the_line_point_is_the_mean_of_a_map_branch_within_the_reach() -> None:
         assert len(paper.branches) == 3
         assert all(b.line_point is None for b in paper.branches)
         assert [b.through.tolist() for b in paper.branches] == [b.centroid.tolist() for b in paper.branches]
+
+
+def test_shift_buildings_moves_the_building_imprint_only_by_whole_pixels() -> None:
+    """The offset search's shift: every building pixel moves by the shift rounded to whole pixels
+    (+x right, +y up), pixels shifted in from outside are empty, the road imprint and the refined
+    point stay; no shift, or one that rounds to no pixel, is the mitigation itself."""
+    from interkey.describe.mitigate import shift_buildings
+
+    site = synthetic_site(_deg(0, 90, 180, 270))
+    mit = mitigate_site(site, DescribeConfig())
+    res = mit.resolution
+    moved = shift_buildings(mit, (3.0, -1.0))
+    assert moved.road is mit.road and np.array_equal(moved.refined, mit.refined)
+    rows, cols = np.nonzero(mit.building)
+    xy = pixel_centres_to_metric(rows, cols, site.size, res)
+    rows2, cols2 = np.nonzero(moved.building)
+    xy2 = pixel_centres_to_metric(rows2, cols2, site.size, res)
+    step = np.array([round(3.0 / res), round(-1.0 / res)]) * res  # 19 and -6 px: (3.04, -0.96) m
+    want = {tuple(p) for p in np.floor((xy + step) / res).astype(int)}
+    got = {tuple(p) for p in np.floor(xy2 / res).astype(int)}
+    assert got == want and len(got) == len(xy) > 0  # the default buildings lie well inside
+    assert shift_buildings(mit, (0.0, 0.0)) is mit
+    assert shift_buildings(mit, (0.4 * res, -0.4 * res)) is mit
+    edge = shift_buildings(mit, (site.size * res, 0.0))
+    assert not edge.building.any()
+    failed = mitigate_site(synthetic_site(_deg(0)), DescribeConfig())
+    assert not failed.ok and shift_buildings(failed, (3.0, 0.0)) is failed

@@ -12,8 +12,8 @@ from interkey.config import Config
 from interkey.database import Database
 from interkey.errors import DatabaseError, InterkeyError
 from interkey.hamming import HammingIndex
-from interkey.match import Candidate, Matcher, accept, yaw_turns
-from synthetic import keypoint_database, synthetic_site
+from interkey.match import Candidate, Matcher, accept, building_shifts, yaw_turns
+from synthetic import default_buildings, keypoint_database, synthetic_site
 
 
 def _db(
@@ -363,3 +363,42 @@ def test_a_pool_is_filled_to_n_distinct_intersections() -> None:
     assert [c.rank for c in filled] == list(range(1, len(filled) + 1))
     # A pool of more distinct intersections than asked is not filled.
     assert len(m.query_keypoints(q[None, :], top_n=20, fill=3)[0]) == 20
+
+
+def _shift_config(shift_m: float) -> Config:
+    cfg = Config()
+    return cfg.replace(match=dataclasses.replace(cfg.match, building_shift_m=shift_m))
+
+
+def test_building_shifts_put_no_shift_first_and_are_off_at_zero_metres():
+    assert building_shifts(_shift_config(0.0).match) == ((0.0, 0.0),)
+    got = np.array(building_shifts(_shift_config(3.0).match))
+    assert got.shape == (9, 2) and got[0].tolist() == [0.0, 0.0]
+    np.testing.assert_allclose(np.hypot(*got[1:].T), 3.0)
+    angles = np.degrees(np.arctan2(got[1:, 1], got[1:, 0])) % 360
+    np.testing.assert_allclose(angles, np.arange(0, 360, 45), atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["interkey", "scan-context", "brisk"])
+def test_offset_search_finds_the_buildings_shifted_against_the_road(name):
+    """The query's buildings lie 3 m east of where the map draws them against the road (OSM
+    traced roads and buildings apart). Described as mitigated, the query is many bits from the
+    map keypoint; the offset search's shift (-3, 0) m brings it within a few (the rest is the
+    shift rounded to whole pixels), for every method alike, and the keypoint keeps its unshifted
+    pose (its road's refined point)."""
+    from interkey.methods import get_method
+
+    cfg = Config()
+    angles = np.radians([5, 115, 230])
+    method = get_method(name, cfg)
+    site = synthetic_site(angles, modality="map")
+    kps = method.describe(site).keypoints
+    db = _db(np.stack([k.bits for k in kps]), name, xy=np.zeros((len(kps), 2)), yaw=[k.pose.yaw for k in kps])
+    moved = [poly + np.array([3.0, 0.0]) for poly in default_buildings(angles)]
+    query = synthetic_site(angles, modality="lidar", buildings=moved)
+    plain = Matcher(db, cfg).site_matcher(_shift_config(0.0).match)(query)
+    searched = Matcher(db, cfg).site_matcher(cfg.match)(query)
+    d_plain, d_searched = plain.candidates[0].distance, searched.candidates[0].distance
+    assert d_plain >= 5  # measured 7 / 18 / 25 bits (InterKey / Scan Context / BRISK)
+    assert d_searched <= d_plain / 3  # measured 0 / 5 / 0
+    np.testing.assert_allclose(searched.keypoint.pose.xy, plain.keypoint.pose.xy)

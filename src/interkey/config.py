@@ -390,6 +390,21 @@ class MatchConfig(_Section):
     yaw_search_steps: int = _f(
         4, "orientation refinement: turns on each side, evenly spaced up to yaw_search_deg", min=1, max=20
     )
+    building_shift_m: float = _f(
+        3.0,
+        "offset search (beyond the paper): the query is also described with its building imprint shifted "
+        "by this distance against its road imprint, in building_shift_directions directions, and its best "
+        "distance over the shifts counts (OSM traces roads and buildings apart: a junction's road can sit "
+        "metres off its buildings); every method alike (0: the paper, one description)",
+        min=0.0,
+        max=20.0,
+    )
+    building_shift_directions: int = _f(
+        8,
+        "offset search: directions of the shift, evenly spaced from the site frame's +x axis",
+        min=1,
+        max=64,
+    )
     ratio: float | None = _f(
         0.85,
         "distinctiveness test (beyond the paper): accept only when the best distance is at most this "
@@ -833,6 +848,7 @@ PAPER_MODE: dict[str, dict[str, Any]] = {
     "match": {
         "query_orientations": "characteristic",
         "yaw_search_deg": 0.0,
+        "building_shift_m": 0.0,
         "ratio": None,
         "verify_geometry": False,
         "distinct_candidates": False,

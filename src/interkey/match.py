@@ -22,7 +22,12 @@ few degrees, so that a characteristic orientation that eq. 6 got a few degrees w
 seen in part) no longer moves the imprint across the 5.6 degree cells of the outer ring; the best
 distance over the turns counts, and the turn that gave it is the refined yaw of the fix. Every
 method gets the same turns (Scan Context's below its 6 degree sectors, whose shifts it already
-searches).
+searches). Beyond the paper as well, the offset search (``match.building_shift_m``,
+:func:`building_shifts`): the query is also described with its building imprint shifted a few
+metres against its road imprint in several directions (OSM traces roads and buildings apart, and
+a junction node sits metres off the real junction, so the map's buildings can lie displaced
+against its road where the LiDAR sees them together); the best distance over the shifts counts,
+and the keypoint keeps its pose (the road's refined point). Every method gets the same shifts.
 """
 
 from __future__ import annotations
@@ -132,6 +137,17 @@ def yaw_turns(cfg: MatchConfig) -> tuple[float, ...]:
         return (0.0,)
     step = math.radians(cfg.yaw_search_deg) / cfg.yaw_search_steps
     return (0.0, *(sign * k * step for k in range(1, cfg.yaw_search_steps + 1) for sign in (1.0, -1.0)))
+
+
+def building_shifts(cfg: MatchConfig) -> tuple[tuple[float, float], ...]:
+    """The shifts (dx, dy) metres, frame S, of a query's offset search: (0, 0) first (it wins
+    ties), then ``cfg.building_shift_m`` in each of ``cfg.building_shift_directions`` directions
+    evenly spaced from +x; ``((0.0, 0.0),)`` when the search is off (0 m, the paper)."""
+    if cfg.building_shift_m <= 0:
+        return ((0.0, 0.0),)
+    n, r = cfg.building_shift_directions, cfg.building_shift_m
+    ring = tuple((r * math.cos(2 * math.pi * k / n), r * math.sin(2 * math.pi * k / n)) for k in range(n))
+    return ((0.0, 0.0), *ring)
 
 
 def decide(cands: tuple[Candidate, ...], cfg: MatchConfig, *, threshold: int | None = None) -> bool:
@@ -281,7 +297,8 @@ class Matcher:
     ) -> Callable[[Site], SiteMatch]:
         """Match one LiDAR site with the options of ``cfg``: described in every branch
         orientation or in the characteristic one only (``cfg.query_orientations``), each also
-        turned by the orientation refinement's small turns (:func:`yaw_turns`), the top
+        turned by the orientation refinement's small turns (:func:`yaw_turns`) and with its
+        buildings shifted by the offset search (:func:`building_shifts`), the top
         ``cfg.top_n`` over all of them, and the decision of :func:`decide`.
 
         ``prior_xy`` (2,) metres in G: a rough position (GNSS, cellular); it needs
@@ -301,6 +318,7 @@ class Matcher:
             self._match_site,
             policy=policy,
             turns=yaw_turns(cfg),
+            shifts=building_shifts(cfg),
             cfg=cfg,
             prior_xy=prior_xy,
             prior_radius_m=radius,
@@ -313,12 +331,13 @@ class Matcher:
         *,
         policy: SymmetricPolicy,
         turns: tuple[float, ...],
+        shifts: tuple[tuple[float, float], ...],
         cfg: MatchConfig,
         prior_xy: np.ndarray | None,
         prior_radius_m: float | None,
         pool: int | None = None,
     ) -> SiteMatch:
-        desc = self.method.describe(site, symmetric_policy=policy, turns=turns)
+        desc = self.method.describe(site, symmetric_policy=policy, turns=turns, shifts=shifts)
         if not desc.ok:
             return SiteMatch(reason=desc.reason)
         bits = np.stack([kp.bits for kp in desc.keypoints])

@@ -24,6 +24,7 @@ by side; a new method is one class here and its own module beside them.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -31,7 +32,7 @@ import numpy as np
 from .baselines import brisk, scan_context
 from .config import Config, MatchConfig
 from .describe import default_policy, describe_mitigated
-from .describe.mitigate import Mitigation, mitigate_site
+from .describe.mitigate import Mitigation, mitigate_site, shift_buildings
 from .describe.orient import SymmetricPolicy, determine_orientation
 from .describe.pattern import interkey_cells_per_ring, n_bytes
 from .errors import InterkeyError
@@ -48,6 +49,24 @@ database, so they have no :class:`DescriptorMethod`. The benchmark runs them bes
 :data:`METHODS` on the same keyframes; ``interkey localize --method`` runs them on a user's data."""
 
 
+NO_SHIFT: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
+"""The shifts of a description without the offset search: the imprints as mitigated."""
+
+
+def over_shifts(
+    mit: Mitigation, shifts: tuple[tuple[float, float], ...], describe: Callable[[Mitigation], Description]
+) -> Description:
+    """``describe`` of ``mit`` with its buildings shifted by each of ``shifts`` ((dx, dy) metres,
+    frame S; :func:`~interkey.describe.mitigate.shift_buildings`), the keypoints of all of them in
+    the order of ``shifts``, every keypoint at its unshifted pose. A failed description, or the
+    single shift (0, 0), is ``describe(mit)`` itself."""
+    first = describe(shift_buildings(mit, shifts[0]))
+    if len(shifts) == 1 or not first.ok:
+        return first
+    rest = [describe(shift_buildings(mit, s)).keypoints for s in shifts[1:]]
+    return dataclasses.replace(first, keypoints=first.keypoints + tuple(k for kps in rest for k in kps))
+
+
 class DescriptorMethod(Protocol):
     """One descriptor method: how to describe a site and how to compare descriptors."""
 
@@ -62,11 +81,14 @@ class DescriptorMethod(Protocol):
         *,
         symmetric_policy: SymmetricPolicy | None = None,
         turns: tuple[float, ...] = (0.0,),
+        shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
     ) -> Description:
         """Keypoints of a site (the policy matters to InterKey and BRISK only); with ``turns``
         (radians) each keypoint also turned by each of them, orientation-major (a query's
         orientation refinement, :func:`interkey.match.yaw_turns`; a map site is described with
-        ``(0.0,)``)."""
+        ``(0.0,)``); with ``shifts`` ((dx, dy) metres, frame S) all of them again with the
+        building imprint shifted by each, shift-major (the query's offset search,
+        :func:`interkey.match.building_shifts`; :func:`over_shifts`)."""
         ...
 
     def index(self, db: np.ndarray) -> BinaryIndex:
@@ -137,10 +159,12 @@ class InterKeyMethod(_Base):
         *,
         symmetric_policy: SymmetricPolicy | None = None,
         turns: tuple[float, ...] = (0.0,),
+        shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
     ) -> Description:
         policy = default_policy(site, self.cfg.describe) if symmetric_policy is None else symmetric_policy
         mit = self._mitigate(site, self.cfg.describe.outer_radius_m)
-        return describe_mitigated(mit, self.cfg.describe, policy, turns=turns)
+        cfg = self.cfg.describe
+        return over_shifts(mit, shifts, lambda m: describe_mitigated(m, cfg, policy, turns=turns))
 
 
 class ScanContextMethod(_Base):
@@ -159,9 +183,11 @@ class ScanContextMethod(_Base):
         *,
         symmetric_policy: SymmetricPolicy | None = None,
         turns: tuple[float, ...] = (0.0,),
+        shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
     ) -> Description:
         mit = self._mitigate(site, self.cfg.baselines.scan_context_radius_m)
-        return scan_context.describe_mitigated(mit, self.cfg.baselines, turns=turns)
+        cfg = self.cfg.baselines
+        return over_shifts(mit, shifts, lambda m: scan_context.describe_mitigated(m, cfg, turns=turns))
 
     def index(self, db: np.ndarray) -> BinaryIndex:
         return scan_context.ShiftedHammingIndex(db, self.cfg.baselines)
@@ -192,13 +218,14 @@ class BriskMethod(_Base):
         *,
         symmetric_policy: SymmetricPolicy | None = None,
         turns: tuple[float, ...] = (0.0,),
+        shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
     ) -> Description:
         mit = self._mitigate(site, brisk.pattern_extent_m(self.cfg.baselines.brisk_radius_m))
         if not mit.ok or mit.refined is None:
             return brisk.describe_mitigated(mit, self.cfg.baselines)
         if self.cfg.baselines.brisk_orientation == "gradient":
             own = brisk.describe_mitigated(mit, self.cfg.baselines)
-            if turns == (0.0,) or not own.keypoints:
+            if (turns == (0.0,) and shifts == NO_SHIFT) or not own.keypoints:
                 return own
             angles, sym = (own.keypoints[0].pose.yaw,), False
         else:
@@ -208,7 +235,10 @@ class BriskMethod(_Base):
             )
             angles, sym = ori.angles, ori.symmetric
         turned = tuple(a + t for a in angles for t in turns)
-        return brisk.describe_mitigated(mit, self.cfg.baselines, orientations=turned, symmetric=sym)
+        cfg = self.cfg.baselines
+        return over_shifts(
+            mit, shifts, lambda m: brisk.describe_mitigated(m, cfg, orientations=turned, symmetric=sym)
+        )
 
 
 _REGISTRY: dict[str, type[_Base]] = {

@@ -44,6 +44,7 @@ Every array in frame S is in metres; pixels are laid out by :func:`interkey.geo.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -163,6 +164,30 @@ def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = No
     if cfg.road_reach_m is not None:
         refined_road = road_within(refined_road, refined, site.resolution, cfg.road_reach_m)
     return Mitigation(position, site.resolution, branches, refined, refined_road, building, None)
+
+
+def shift_buildings(mit: Mitigation, shift_m: tuple[float, float]) -> Mitigation:
+    """``mit`` with its refined building imprint translated by ``shift_m`` (dx, dy) metres in
+    frame S against the road imprint, rounded to whole pixels; pixels shifted in from outside
+    are empty. Everything else is shared with ``mit``. A mitigation without imprints, or a shift
+    that rounds to no pixel, is returned as it is.
+
+    Used by the query's offset search (:func:`interkey.match.building_shifts`): OSM traces roads
+    and buildings apart, so at a junction the map's road can sit a few metres off the buildings
+    where the LiDAR sees it, and the pattern then reads the buildings displaced."""
+    if mit.building is None:
+        return mit
+    dc = round(float(shift_m[0]) / mit.resolution)
+    dr = -round(float(shift_m[1]) / mit.resolution)  # +y is up, rows run down
+    if dr == 0 and dc == 0:
+        return mit
+    h, w = mit.building.shape
+    out = np.zeros_like(mit.building)
+    if abs(dr) < h and abs(dc) < w:
+        out[max(dr, 0) : h + min(dr, 0), max(dc, 0) : w + min(dc, 0)] = mit.building[
+            max(-dr, 0) : h + min(-dr, 0), max(-dc, 0) : w + min(-dc, 0)
+        ]
+    return dataclasses.replace(mit, building=out)
 
 
 # ---------------------------------------------------------------------------------------------
