@@ -284,8 +284,8 @@ class BaselinesConfig(_Section):
     )
 
 
-SCAN_CONTEXT_THRESHOLD = 110
-BRISK_THRESHOLD = 136
+SCAN_CONTEXT_THRESHOLD = 57
+BRISK_THRESHOLD = 125
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is not significantly below InterKey's at tau^h = 50
