@@ -44,7 +44,7 @@ from .database import Database
 from .describe.orient import SymmetricPolicy
 from .errors import DatabaseError, InterkeyError
 from .geo import SE2
-from .methods import decision_threshold, describe_settings_differences, get_method
+from .methods import NO_SHIFT, decision_threshold, describe_settings_differences, get_method
 from .search import map_threads, nearest_features, segment_counts
 from .types import Keypoint, Site
 
@@ -144,10 +144,10 @@ def building_shifts(cfg: MatchConfig) -> tuple[tuple[float, float], ...]:
     ties), then ``cfg.building_shift_m`` in each of ``cfg.building_shift_directions`` directions
     evenly spaced from +x; ``((0.0, 0.0),)`` when the search is off (0 m, the paper)."""
     if cfg.building_shift_m <= 0:
-        return ((0.0, 0.0),)
+        return NO_SHIFT
     n, r = cfg.building_shift_directions, cfg.building_shift_m
     ring = tuple((r * math.cos(2 * math.pi * k / n), r * math.sin(2 * math.pi * k / n)) for k in range(n))
-    return ((0.0, 0.0), *ring)
+    return (*NO_SHIFT, *ring)
 
 
 def decide(cands: tuple[Candidate, ...], cfg: MatchConfig, *, threshold: int | None = None) -> bool:
