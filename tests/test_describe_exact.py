@@ -1,6 +1,8 @@
 """Discrepancy mitigation's fast paths give, bit for bit, what their plain formulations give:
 the branches found on the few thousand pixels of a 1-px imprint, with OpenCV's component labels
-inside the junction cut, are those of the whole-crop computation with scipy's labels."""
+inside the junction cut, are those of the whole-crop computation with scipy's labels; and the
+offset search's InterKey path (the road's cells once per query) is describing every shifted
+mitigation anew."""
 
 from __future__ import annotations
 
@@ -8,13 +10,18 @@ import math
 
 import cv2
 import numpy as np
+import pytest
 from scipy import ndimage
 
 from interkey.config import Config
-from interkey.describe.mitigate import _EIGHT, Branch, find_branches
+from interkey.describe import describe_mitigated, describe_shifted, mitigate_site
+from interkey.describe.mitigate import _EIGHT, Branch, find_branches, pixel_shift
 from interkey.describe.pattern import interkey_cells_per_ring, polar_cells_turned
 from interkey.geo import RIM_PX, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
 from interkey.lidar.imprint import branch_points, centreline, road_surface
+from interkey.match import building_shifts, yaw_turns
+from interkey.methods import NO_SHIFT, over_shifts
+from synthetic import synthetic_site
 
 
 def _plain_find_branches(
@@ -187,3 +194,55 @@ def test_compiled_polar_cells_are_numpys() -> None:
         for centred in (True, False):
             got = polar_cells_turned(off, 40.0, cells, orient, centred=centred)
             assert np.array_equal(got, _plain_polar_cells_turned(off, 40.0, cells, orient, centred))
+
+
+@pytest.mark.parametrize(
+    ("angles", "kwargs"),
+    [
+        (np.radians([5, 115, 230]), {}),  # three-way, default buildings
+        (np.radians([0, 90, 180, 270]), {"junction_m": (2.0, -1.5), "rotation_rad": 0.3}),  # symmetric
+        (np.radians([10, 100, 200]), {"buildings": None}),  # no buildings at all
+        (np.radians([0, 60]), {"bend_m": 6.0, "modality": "lidar"}),
+        (np.radians([0, 120, 240]), {"junction_m": (50.0, 0.0)}),  # buildings at the image's edge
+        (np.radians([0]), {}),  # one branch: the description fails
+    ],
+)
+def test_describe_shifted_is_over_shifts_bit_for_bit(angles, kwargs) -> None:
+    """The offset search's InterKey path (the orientation and the road's cells once, each shift's
+    buildings ORed in) gives exactly the keypoints of describing every shifted mitigation anew:
+    the same bits, poses and order, shift-major; a failed mitigation or the single no-shift is
+    the plain description."""
+    cfg = Config()
+    mit = mitigate_site(synthetic_site(angles, **kwargs), cfg.describe)
+    turns = yaw_turns(cfg.match)
+    for shifts in (building_shifts(cfg.match), NO_SHIFT, ((0.0, 0.0), (2.0, 0.0), (-1.0, 4.5))):
+        want = over_shifts(mit, shifts, lambda m: describe_mitigated(m, cfg.describe, "all", turns=turns))
+        got = describe_shifted(mit, cfg.describe, "all", turns=turns, shifts=shifts)
+        assert (got.ok, got.reason, got.branches) == (want.ok, want.reason, want.branches)
+        assert len(got.keypoints) == len(want.keypoints)
+        for a, b in zip(got.keypoints, want.keypoints, strict=True):
+            assert np.array_equal(a.bits, b.bits) and a.symmetric == b.symmetric
+            assert (a.pose.x, a.pose.y, a.pose.yaw) == (b.pose.x, b.pose.y, b.pose.yaw)
+    if mit.ok:
+        # Not vacuous: the search's shifts do change the bits of the buildings' keypoints.
+        kps = describe_shifted(
+            mit, cfg.describe, "all", turns=turns, shifts=building_shifts(cfg.match)
+        ).keypoints
+        per = len(kps) // 9
+        moved = any(not np.array_equal(kps[k].bits, kps[k + per].bits) for k in range(per))
+        assert moved == bool(mit.building.any())
+
+
+def test_pixel_shift_rounds_to_whole_pixels_with_rows_running_down() -> None:
+    assert pixel_shift((3.0, -1.0), 0.16) == (6, 19)  # 3.04 m right, 0.96 m down
+    assert pixel_shift((0.0, 3.0), 0.16) == (-19, 0)
+    assert pixel_shift((0.07, -0.07), 0.16) == (0, 0)
+
+
+def test_shifted_buildings_may_leave_the_image() -> None:
+    """The edge case of the bit-for-bit test above: at a junction 50 m from the imprint's centre a
+    3 m shift east pushes building pixels out of the image, which both paths drop."""
+    from interkey.describe.mitigate import shift_buildings
+
+    mit = mitigate_site(synthetic_site(np.radians([0, 120, 240]), junction_m=(50.0, 0.0)), Config().describe)
+    assert mit.ok and mit.building.sum() - shift_buildings(mit, (3.0, 0.0)).building.sum() > 0

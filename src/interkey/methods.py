@@ -31,7 +31,7 @@ import numpy as np
 
 from .baselines import brisk, scan_context
 from .config import Config, MatchConfig
-from .describe import default_policy, describe_mitigated
+from .describe import default_policy, describe_shifted
 from .describe.mitigate import Mitigation, mitigate_site, shift_buildings
 from .describe.orient import SymmetricPolicy, determine_orientation
 from .describe.pattern import interkey_cells_per_ring, n_bytes
@@ -59,7 +59,8 @@ def over_shifts(
     """``describe`` of ``mit`` with its buildings shifted by each of ``shifts`` ((dx, dy) metres,
     frame S; :func:`~interkey.describe.mitigate.shift_buildings`), the keypoints of all of them in
     the order of ``shifts``, every keypoint at its unshifted pose. A failed description, or the
-    single shift (0, 0), is ``describe(mit)`` itself."""
+    single shift (0, 0), is ``describe(mit)`` itself. (InterKey gets the same keypoints from
+    :func:`~interkey.describe.describe_shifted`, which does the road's share once.)"""
     first = describe(shift_buildings(mit, shifts[0]))
     if len(shifts) == 1 or not first.ok:
         return first
@@ -163,8 +164,8 @@ class InterKeyMethod(_Base):
     ) -> Description:
         policy = default_policy(site, self.cfg.describe) if symmetric_policy is None else symmetric_policy
         mit = self._mitigate(site, self.cfg.describe.outer_radius_m)
-        cfg = self.cfg.describe
-        return over_shifts(mit, shifts, lambda m: describe_mitigated(m, cfg, policy, turns=turns))
+        # over_shifts with describe_mitigated, bit for bit, the road's share done once.
+        return describe_shifted(mit, self.cfg.describe, policy, turns=turns, shifts=shifts)
 
 
 class ScanContextMethod(_Base):

@@ -16,13 +16,22 @@ puts all three behind one interface.
 
 from __future__ import annotations
 
+import math
+
 from ..config import DescribeConfig
 from ..errors import InterkeyError
 from ..geo import SE2
 from ..types import Description, Keypoint, Site
-from .mitigate import REASON_EMPTY, REASON_FEW_BRANCHES, Mitigation, mitigate_site
+from .mitigate import (
+    REASON_EMPTY,
+    REASON_FEW_BRANCHES,
+    Mitigation,
+    mitigate_site,
+    pixel_shift,
+    shift_buildings,
+)
 from .orient import POLICIES, Orientation, SymmetricPolicy, determine_orientation
-from .pattern import encode_turned, set_pixel_offsets
+from .pattern import encode_turned, pixel_offsets, set_pixel_offsets, set_pixels_near
 
 
 def default_policy(site: Site, cfg: DescribeConfig | None = None) -> SymmetricPolicy:
@@ -72,6 +81,51 @@ def describe_mitigated(
     return Description(keypoints, reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
 
 
+def describe_shifted(
+    mit: Mitigation,
+    cfg: DescribeConfig,
+    policy: SymmetricPolicy,
+    *,
+    turns: tuple[float, ...] = (0.0,),
+    shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
+) -> Description:
+    """:func:`describe_mitigated` of ``mit`` with its building imprint shifted by each of
+    ``shifts`` ((dx, dy) metres, frame S; :func:`~.mitigate.shift_buildings`): the keypoints of
+    all of them shift-major, in the order of ``shifts``, every keypoint at its unshifted pose (the
+    query's offset search, :func:`interkey.match.building_shifts`).
+
+    Bit for bit what :func:`interkey.methods.over_shifts` gives with :func:`describe_mitigated`,
+    with the work that no shift changes done once: the orientation, the road imprint's cells and
+    the scan for building pixels. A pattern bit is set where any pixel of the combined imprint
+    falls in its cell, and the combined imprint's set pixels are the road's and the buildings'
+    together, so each shift's bits are the road's bits OR that shift's buildings' bits; the
+    shifted buildings' pixels are the unshifted ones moved by whole pixels (those leaving the
+    image dropped, as the image shift drops them), converted to offsets by the same arithmetic."""
+    if len(shifts) == 1 or not mit.ok or mit.refined is None:
+        return describe_mitigated(shift_buildings(mit, shifts[0]), cfg, policy, turns=turns)
+    assert mit.road is not None and mit.building is not None  # an ok mitigation has both
+    ori = determine_orientation(mit.refined, mit.centroids, cfg.symmetry_threshold, policy)
+    yaws = tuple(yaw + turn for yaw in ori.angles for turn in turns)
+    radius, res, m = cfg.outer_radius_m, mit.resolution, mit.building.shape[0]
+    road_bits = encode_turned(set_pixel_offsets(mit.road, mit.refined, res, radius), yaws, cfg)
+    # Every building pixel that any shift can bring within the radius (two pixels to spare).
+    reach = radius + max(math.hypot(*s) for s in shifts) + 2.0 * res
+    rows, cols = set_pixels_near(mit.building, mit.refined, res, reach)
+    x, y = float(mit.refined[0]), float(mit.refined[1])
+    keypoints: list[Keypoint] = []
+    for shift in shifts:
+        dr, dc = pixel_shift(shift, res)
+        r, c = rows + dr, cols + dc
+        kept = (r >= 0) & (r < m) & (c >= 0) & (c < m)
+        offsets = pixel_offsets(r[kept], c[kept], m, mit.refined, res, radius)
+        bits = road_bits | encode_turned(offsets, yaws, cfg)
+        keypoints += [
+            Keypoint(bits=b, pose=SE2(x, y, yaw), symmetric=ori.symmetric)
+            for b, yaw in zip(bits, yaws, strict=True)
+        ]
+    return Description(tuple(keypoints), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
+
+
 __all__ = [
     "POLICIES",
     "REASON_EMPTY",
@@ -82,6 +136,7 @@ __all__ = [
     "default_policy",
     "describe",
     "describe_mitigated",
+    "describe_shifted",
     "determine_orientation",
     "mitigate_site",
 ]

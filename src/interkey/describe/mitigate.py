@@ -166,6 +166,12 @@ def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = No
     return Mitigation(position, site.resolution, branches, refined, refined_road, building, None)
 
 
+def pixel_shift(shift_m: tuple[float, float], resolution: float) -> tuple[int, int]:
+    """(rows, cols) of an imprint shift of ``shift_m`` (dx, dy) metres, frame S, rounded to whole
+    pixels of ``resolution`` metres (+y is up, rows run down)."""
+    return -round(float(shift_m[1]) / resolution), round(float(shift_m[0]) / resolution)
+
+
 def shift_buildings(mit: Mitigation, shift_m: tuple[float, float]) -> Mitigation:
     """``mit`` with its refined building imprint translated by ``shift_m`` (dx, dy) metres in
     frame S against the road imprint, rounded to whole pixels; pixels shifted in from outside
@@ -177,8 +183,7 @@ def shift_buildings(mit: Mitigation, shift_m: tuple[float, float]) -> Mitigation
     where the LiDAR sees it, and the pattern then reads the buildings displaced."""
     if mit.building is None:
         return mit
-    dc = round(float(shift_m[0]) / mit.resolution)
-    dr = -round(float(shift_m[1]) / mit.resolution)  # +y is up, rows run down
+    dr, dc = pixel_shift(shift_m, mit.resolution)
     if dr == 0 and dc == 0:
         return mit
     h, w = mit.building.shape

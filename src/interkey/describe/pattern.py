@@ -166,12 +166,12 @@ def _set_pixels(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rows.astype(np.int64), cols.astype(np.int64)
 
 
-def set_pixel_offsets(
+def set_pixels_near(
     image: np.ndarray, centre: np.ndarray, resolution: float, radius_m: float
-) -> np.ndarray:
-    """(N, 2) float64 metric offsets (frame S) from ``centre`` (2,) of the centres of the set
-    pixels of ``image`` (M, M) bool that lie within ``radius_m`` (the only ones a pattern of that
-    radius samples). Only the bounding square of the circle is scanned."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) int64 of the set pixels of ``image`` (M, M) bool in the bounding square of
+    the circle of ``radius_m`` around ``centre`` (2,) metres, frame S, in raster order: a
+    superset of the pixels whose centres lie within the circle. Only that square is scanned."""
     m = image.shape[0]
     cx, cy = float(centre[0]), float(centre[1])
     # The circle's bounding square: its top-left and bottom-right corners in (row, col).
@@ -183,10 +183,31 @@ def set_pixel_offsets(
     r0 = max(math.floor(top), 0)
     r1 = min(math.ceil(bottom) + 1, m)
     if r0 >= r1 or c0 >= c1:
-        return np.zeros((0, 2))
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
     rows, cols = _set_pixels(image[r0:r1, c0:c1])
-    xy = pixel_centres_to_metric(rows + r0, cols + c0, m, resolution) - np.array([cx, cy])
+    return rows + r0, cols + c0
+
+
+def pixel_offsets(
+    rows: np.ndarray, cols: np.ndarray, m: int, centre: np.ndarray, resolution: float, radius_m: float
+) -> np.ndarray:
+    """(N, 2) float64 metric offsets (frame S) from ``centre`` (2,) of the centres of the pixels
+    (rows, cols) of an (M, M) image, those within ``radius_m`` only, in the given order."""
+    xy = pixel_centres_to_metric(rows, cols, m, resolution) - np.array([float(centre[0]), float(centre[1])])
     return xy[np.einsum("ij,ij->i", xy, xy) < radius_m * radius_m]
+
+
+def set_pixel_offsets(
+    image: np.ndarray, centre: np.ndarray, resolution: float, radius_m: float
+) -> np.ndarray:
+    """(N, 2) float64 metric offsets (frame S) from ``centre`` (2,) of the centres of the set
+    pixels of ``image`` (M, M) bool that lie within ``radius_m`` (the only ones a pattern of that
+    radius samples). Only the bounding square of the circle is scanned."""
+    rows, cols = set_pixels_near(image, centre, resolution, radius_m)
+    if len(rows) == 0:
+        return np.zeros((0, 2))
+    return pixel_offsets(rows, cols, image.shape[0], centre, resolution, radius_m)
 
 
 def encode(offsets: np.ndarray, orientation_rad: float, cfg: DescribeConfig) -> np.ndarray:
