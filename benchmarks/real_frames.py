@@ -28,11 +28,13 @@ from interkey.config import Config, with_overrides
 from interkey.datasets.kitti import KittiSequence
 from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation import accuracy
+from interkey.evaluation.accuracy import MapBundle
 from interkey.evaluation.evaluate import judge_query
 from interkey.evaluation.spread import mean_std
 from interkey.match import Candidate, Matcher
 from interkey.methods import METHODS, descriptor_bits
 from interkey.pipeline import few_frames_config, frames_window, query_window
+from interkey.types import ScanSequence
 
 SEQUENCE = "00"
 
@@ -79,8 +81,8 @@ def descriptor_config(base: Config) -> Config:
 
 
 def window_margins(
-    seq, ground_truth_G: np.ndarray, bundle, cfg: Config, frames: Sequence[int]
-) -> dict[str, Margin]:  # type: ignore[no-untyped-def]
+    seq: ScanSequence, ground_truth_G: np.ndarray, bundle: MapBundle, cfg: Config, frames: Sequence[int]
+) -> dict[str, Margin]:
     """Each method's :class:`Margin` for one window of ``frames`` of ``seq`` (``ground_truth_G``
     (N, 3) x, y, yaw in the map's frame G), on the databases of ``bundle``."""
     cfg, _ = few_frames_config(cfg, len(frames))

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..config import DescribeConfig
 from ..errors import InterkeyError
 from ..geo import SE2
@@ -71,14 +73,21 @@ def describe_mitigated(
         return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
     ori = determine_orientation(mit.refined, mit.centroids, cfg.symmetry_threshold, policy)
     offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.outer_radius_m)
-    x, y = float(mit.refined[0]), float(mit.refined[1])
     yaws = tuple(yaw + turn for yaw in ori.angles for turn in turns)
-    bits = encode_turned(offsets, yaws, cfg)
-    keypoints = tuple(
-        Keypoint(bits=b, pose=SE2(x, y, yaw), symmetric=ori.symmetric)
-        for b, yaw in zip(bits, yaws, strict=True)
-    )
+    keypoints = _keypoints(encode_turned(offsets, yaws, cfg), yaws, mit, ori.symmetric)
     return Description(keypoints, reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
+
+
+def _keypoints(
+    bits: np.ndarray, yaws: tuple[float, ...], mit: Mitigation, symmetric: bool
+) -> tuple[Keypoint, ...]:
+    """One keypoint per row of ``bits`` (K, nbytes) uint8, each at ``mit``'s refined point
+    turned to its yaw of ``yaws`` (K,) radians: ``T_S_K`` in the site's frame S."""
+    assert mit.refined is not None
+    x, y = float(mit.refined[0]), float(mit.refined[1])
+    return tuple(
+        Keypoint(bits=b, pose=SE2(x, y, yaw), symmetric=symmetric) for b, yaw in zip(bits, yaws, strict=True)
+    )
 
 
 def describe_shifted(
@@ -111,18 +120,13 @@ def describe_shifted(
     # Every building pixel that any shift can bring within the radius (two pixels to spare).
     reach = radius + max(math.hypot(*s) for s in shifts) + 2.0 * res
     rows, cols = set_pixels_near(mit.building, mit.refined, res, reach)
-    x, y = float(mit.refined[0]), float(mit.refined[1])
     keypoints: list[Keypoint] = []
     for shift in shifts:
         dr, dc = pixel_shift(shift, res)
         r, c = rows + dr, cols + dc
         kept = (r >= 0) & (r < m) & (c >= 0) & (c < m)
         offsets = pixel_offsets(r[kept], c[kept], m, mit.refined, res, radius)
-        bits = road_bits | encode_turned(offsets, yaws, cfg)
-        keypoints += [
-            Keypoint(bits=b, pose=SE2(x, y, yaw), symmetric=ori.symmetric)
-            for b, yaw in zip(bits, yaws, strict=True)
-        ]
+        keypoints += _keypoints(road_bits | encode_turned(offsets, yaws, cfg), yaws, mit, ori.symmetric)
     return Description(tuple(keypoints), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
 
 
