@@ -32,7 +32,7 @@ import numpy as np
 from .baselines import brisk, scan_context
 from .config import Config, MatchConfig
 from .describe import default_policy, describe_shifted
-from .describe.mitigate import Mitigation, mitigate_site, shift_buildings
+from .describe.mitigate import NO_SHIFT, Mitigation, mitigate_site, shift_buildings
 from .describe.orient import SymmetricPolicy, determine_orientation
 from .describe.pattern import interkey_cells_per_ring, n_bytes
 from .errors import InterkeyError
@@ -47,10 +47,6 @@ LOCALIZERS = ("osm-context",)
 directly on the map (:mod:`interkey.baselines.osm_context`), without intersections, sites or a
 database, so they have no :class:`DescriptorMethod`. The benchmark runs them beside
 :data:`METHODS` on the same keyframes; ``interkey localize --method`` runs them on a user's data."""
-
-
-NO_SHIFT: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
-"""The shifts of a description without the offset search: the imprints as mitigated."""
 
 
 def over_shifts(

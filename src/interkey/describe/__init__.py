@@ -25,6 +25,7 @@ from ..errors import InterkeyError
 from ..geo import SE2
 from ..types import Description, Keypoint, Site
 from .mitigate import (
+    NO_SHIFT,
     REASON_EMPTY,
     REASON_FEW_BRANCHES,
     Mitigation,
@@ -96,7 +97,7 @@ def describe_shifted(
     policy: SymmetricPolicy,
     *,
     turns: tuple[float, ...] = (0.0,),
-    shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
+    shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
 ) -> Description:
     """:func:`describe_mitigated` of ``mit`` with its building imprint shifted by each of
     ``shifts`` ((dx, dy) metres, frame S; :func:`~.mitigate.shift_buildings`): the keypoints of

@@ -166,6 +166,10 @@ def mitigate_site(site: Site, cfg: DescribeConfig, *, reach_m: float | None = No
     return Mitigation(position, site.resolution, branches, refined, refined_road, building, None)
 
 
+NO_SHIFT: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
+"""The shifts of a description without the offset search: the imprints as mitigated."""
+
+
 def pixel_shift(shift_m: tuple[float, float], resolution: float) -> tuple[int, int]:
     """(rows, cols) of an imprint shift of ``shift_m`` (dx, dy) metres, frame S, rounded to whole
     pixels of ``resolution`` metres (+y is up, rows run down)."""
