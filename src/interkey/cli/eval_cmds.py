@@ -224,8 +224,27 @@ def benchmark(
     methods: str | None = MethodsOption,
     seeds: str | None = SeedsOption,
     workers: int = WorkersOption,
-    out: Path = out_option(
-        "Folder for results.json, tables.md, plots and GeoJSON / GPX.", default=Path("out/benchmark")
+    real: Path | None = typer.Option(
+        None,
+        "--real",
+        help="Run the real-windows benchmark instead: every KITTI-layout folder NN/ under DIR with "
+        "labelled scans (e.g. ../shared/data/real_kitti/sequences), every method, the defaults and "
+        "the paper mode, and the simulator at the same poses (--seeds, default 0-5).",
+        metavar="DIR",
+    ),
+    windows: str | None = typer.Option(
+        None,
+        "--windows",
+        help="With --real: the windows, SEQ:FIRST-LAST comma-separated (e.g. 00:0-2,00:0-9); "
+        "default: each folder's runs of consecutive labelled frames.",
+    ),
+    out: Path | None = typer.Option(
+        None,
+        "-o",
+        "--out",
+        help="Folder for results.json, tables.md, plots and GeoJSON / GPX (default out/benchmark; "
+        "with --real: real_windows.json, real_windows.md and a picture per window, default "
+        "out/real_windows).",
     ),
     config: Path | None = ConfigOption,
 ) -> None:
@@ -234,10 +253,17 @@ def benchmark(
     Real OSM maps and real KITTI trajectories, simulated LiDAR and drifting odometry; InterKey,
     Scan Context and BRISK on the same sites, OSM Context on the same keyframes, over one or
     several simulator seeds (mean and standard deviation of every figure); jobs (sequence x
-    seed) on --workers processes."""
+    seed) on --workers processes. With --real: windows of real labelled KITTI scans instead."""
     from ..evaluation import accuracy as bm
     from ..evaluation.parallel import map_jobs
     from ..fileio import atomic_dir
+
+    if real is not None:
+        _real_windows(real, data, windows, methods, seeds, out or Path("out/real_windows"), config)
+        return
+    if windows is not None:
+        raise InterkeyError("--windows needs --real DIR (the folders the windows are taken from)")
+    out = out or Path("out/benchmark")
 
     with atomic_dir(out, marker=bm.REPORT_MARKER) as tmp:  # refused before any work
         cfg = load_config(config)
@@ -289,6 +315,60 @@ def benchmark(
         f"benchmark of {len(names)} sequences x {len(seed_list)} seeds in {bm.format_seconds(wall)}; "
         f"report written to {out}"
     )
+
+
+REAL_MARKER = "real_windows.json"
+"""The marker of a real-windows folder: only a folder holding it is replaced by ``--real``."""
+
+
+def _real_windows(
+    root: Path,
+    data: Path,
+    windows: str | None,
+    methods: str | None,
+    seeds: str | None,
+    out: Path,
+    config: Path | None,
+) -> None:
+    """``interkey benchmark --real``: every window of real labelled scans under ``root``, every
+    method, both modes, and the simulator at the same poses (``seeds``, default 0-5)."""
+    import json
+
+    from ..evaluation import real_windows as rw
+    from ..fileio import atomic_dir, atomic_write_bytes, atomic_write_text
+
+    cfg = load_config(config)
+    specs = rw.parse_windows(windows) if windows is not None else rw.default_windows(root)
+    seed_list = parse_seeds(seeds, 0) if seeds is not None else list(range(6))
+    wanted = _methods(methods)
+    rw.check_windows(root, specs)
+    with atomic_dir(out, marker=REAL_MARKER) as tmp:
+        start = time.perf_counter()
+        with progress_bar(f"{len(specs)} real windows, {len(seed_list)} seeds") as progress:
+            result = rw.run_windows(
+                root, data, specs, cfg, methods=wanted, seeds=seed_list, progress=progress
+            )
+        for spec, ws in result.real_sites.items():
+            bundle = result.bundles[bm_map(spec.sequence), rw.MODES[0]]
+            png = rw.window_picture(ws, bundle, cfg)
+            if png is not None:
+                name = f"{spec.sequence}_f{spec.frames[0]}-{spec.frames[-1]}.png"
+                atomic_write_bytes(tmp / "windows" / name, png)
+        summary = rw.summary(result.records, seeds=seed_list, wall_s=time.perf_counter() - start)
+        atomic_write_text(tmp / REAL_MARKER, json.dumps(summary, indent=1) + "\n")
+        table = rw.render_table(result.records)
+        atomic_write_text(tmp / "real_windows.md", rw.render_markdown(result.records, summary))
+    console.print("Real KITTI scans, SemanticKITTI ground-truth labels; each window one query")
+    console.print(table, highlight=False, soft_wrap=True)
+    console.print(rw.render_ratios(summary), highlight=False, soft_wrap=True)
+    console.print(f"real windows written to {out}")
+
+
+def bm_map(sequence: str) -> str:
+    """The benchmark map that covers ``sequence``."""
+    from ..evaluation import accuracy as bm
+
+    return bm.SEQUENCE_MAP[sequence]
 
 
 def _print_sequence_line(job: tuple[str, int], result: dict[str, bm.MethodRun]) -> None:
