@@ -232,6 +232,12 @@ def benchmark(
         "the paper mode, and the simulator at the same poses (--seeds, default 0-5).",
         metavar="DIR",
     ),
+    real_map: Path | None = typer.Option(
+        None,
+        "--map",
+        help="With --real: match every window on this map (your own drive; no simulator beside it) "
+        "instead of the benchmark's map of each KITTI sequence.",
+    ),
     windows: str | None = typer.Option(
         None,
         "--windows",
@@ -259,10 +265,10 @@ def benchmark(
     from ..fileio import atomic_dir
 
     if real is not None:
-        _real_windows(real, data, windows, methods, seeds, out or Path("out/real_windows"), config)
+        _real_windows(real, data, real_map, windows, methods, seeds, out or Path("out/real_windows"), config)
         return
-    if windows is not None:
-        raise InterkeyError("--windows needs --real DIR (the folders the windows are taken from)")
+    if windows is not None or real_map is not None:
+        raise InterkeyError("--windows and --map need --real DIR (the folders the windows are taken from)")
     out = out or Path("out/benchmark")
 
     with atomic_dir(out, marker=bm.REPORT_MARKER) as tmp:  # refused before any work
@@ -324,6 +330,7 @@ REAL_MARKER = "real_windows.json"
 def _real_windows(
     root: Path,
     data: Path,
+    map_path: Path | None,
     windows: str | None,
     methods: str | None,
     seeds: str | None,
@@ -331,7 +338,8 @@ def _real_windows(
     config: Path | None,
 ) -> None:
     """``interkey benchmark --real``: every window of real labelled scans under ``root``, every
-    method, both modes, and the simulator at the same poses (``seeds``, default 0-5)."""
+    method, both modes, and the simulator at the same poses (``seeds``, default 0-5; none on
+    ``map_path``, a user's own map)."""
     import json
 
     from ..evaluation import real_windows as rw
@@ -339,18 +347,19 @@ def _real_windows(
 
     cfg = load_config(config)
     specs = rw.parse_windows(windows) if windows is not None else rw.default_windows(root)
-    seed_list = parse_seeds(seeds, 0) if seeds is not None else list(range(6))
+    # The simulator beside the real scans needs a benchmark sequence's KITTI route: none on --map.
+    default_seeds = [] if map_path is not None else list(range(6))
+    seed_list = parse_seeds(seeds, 0) if seeds is not None else default_seeds
     wanted = _methods(methods)
-    rw.check_windows(root, specs)
+    rw.check_windows(root, specs, benchmark_maps=map_path is None)
     with atomic_dir(out, marker=REAL_MARKER) as tmp:
         start = time.perf_counter()
         with progress_bar(f"{len(specs)} real windows, {len(seed_list)} seeds") as progress:
             result = rw.run_windows(
-                root, data, specs, cfg, methods=wanted, seeds=seed_list, progress=progress
+                root, data, specs, cfg, methods=wanted, seeds=seed_list, map_path=map_path, progress=progress
             )
         for spec, ws in result.real_sites.items():
-            bundle = result.bundles[bm_map(spec.sequence), rw.MODES[0]]
-            png = rw.window_picture(ws, bundle, cfg)
+            png = rw.window_picture(ws, result.bundle(spec), cfg)
             if png is not None:
                 name = f"{spec.sequence}_f{spec.frames[0]}-{spec.frames[-1]}.png"
                 atomic_write_bytes(tmp / "windows" / name, png)
@@ -362,13 +371,6 @@ def _real_windows(
     console.print(table, highlight=False, soft_wrap=True)
     console.print(rw.render_ratios(summary), highlight=False, soft_wrap=True)
     console.print(f"real windows written to {out}")
-
-
-def bm_map(sequence: str) -> str:
-    """The benchmark map that covers ``sequence``."""
-    from ..evaluation import accuracy as bm
-
-    return bm.SEQUENCE_MAP[sequence]
 
 
 def _print_sequence_line(job: tuple[str, int], result: dict[str, bm.MethodRun]) -> None:

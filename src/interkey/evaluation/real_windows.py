@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +45,7 @@ from ..lidar.accumulate import accumulate
 from ..lidar.detect import window_site
 from ..match import Candidate, Matcher
 from ..methods import LOCALIZERS, METHODS, descriptor_bits
+from ..osm.read import read_map
 from ..pipeline import QueryRecord, QuerySite, few_frames_config, frames_window, match_queries, window_points
 from ..progress import ProgressFn
 from ..track.register import MapGeometry
@@ -160,17 +161,17 @@ def default_windows(root: Path) -> list[WindowSpec]:
     return out
 
 
-def check_windows(root: Path, windows: Sequence[WindowSpec]) -> None:
-    """Refuse, naming the file, a window whose folder is missing or is no benchmark sequence, or
-    a frame beyond the sequence or without a scan or labels."""
+def check_windows(root: Path, windows: Sequence[WindowSpec], *, benchmark_maps: bool = True) -> None:
+    """Refuse, naming the file, a window whose folder is missing or (with ``benchmark_maps``) is
+    no benchmark sequence, or a frame beyond the sequence or without a scan or labels."""
     for w in windows:
         folder = root / w.sequence
         if not (folder / "velodyne").is_dir():
             raise InterkeyError(f"{folder}: no such KITTI-layout sequence folder (window {w.label})")
-        if w.sequence not in accuracy.SEQUENCE_MAP:
+        if benchmark_maps and w.sequence not in accuracy.SEQUENCE_MAP:
             raise InterkeyError(
                 f"{folder}: sequence {w.sequence!r} has no benchmark map "
-                f"(the maps cover {', '.join(accuracy.PAPER_SEQUENCES)})"
+                f"(the maps cover {', '.join(accuracy.PAPER_SEQUENCES)}; pass --map for your own)"
             )
         n = _frame_count(folder)
         if w.frames[-1] >= n:
@@ -431,12 +432,18 @@ def mode_config(base: Config, mode: str) -> Config:
 
 @dataclass
 class RealWindows:
-    """What :func:`run_windows` produced: every record, and each window's LiDAR site in the
-    defaults on the real scans with the ground truth (for the pictures)."""
+    """What :func:`run_windows` produced: every record, each window's LiDAR site in the defaults
+    on the real scans with the ground truth (for the pictures), and the map bundles per (map,
+    mode) with ``map_of`` naming each window's map."""
 
     records: list[WindowRecord]
     real_sites: dict[WindowSpec, WindowSite]
     bundles: dict[tuple[str, str], accuracy.MapBundle]
+    map_of: Callable[[WindowSpec], str]
+
+    def bundle(self, spec: WindowSpec, mode: str = MODES[0]) -> accuracy.MapBundle:
+        """The map bundle ``spec`` was matched on in ``mode``."""
+        return self.bundles[self.map_of(spec), mode]
 
 
 def run_windows(
@@ -448,16 +455,29 @@ def run_windows(
     methods: Sequence[str] = (*METHODS, OSM_CONTEXT),
     modes: Sequence[str] = MODES,
     seeds: Sequence[int] = (),
+    map_path: Path | None = None,
     progress: ProgressFn | None = None,
 ) -> RealWindows:
     """Every window of ``windows`` (folders under ``root``, checked by :func:`check_windows`) for
     every method and mode, from the real scans (ground truth as odometry) and, for each of
     ``seeds``, from the simulator at the same poses (calibrated world, :func:`accuracy.with_seed`).
-    ``data_dir`` is the shared data folder whose maps and KITTI poses the benchmark reads."""
-    check_windows(root, windows)
-    accuracy.check_data_dir(data_dir, sorted({w.sequence for w in windows}))
-    maps = {accuracy.SEQUENCE_MAP[w.sequence] for w in windows}
-    map_data = {m: accuracy.load_benchmark_map(data_dir, _sequence_of(m, windows)) for m in maps}
+    ``data_dir`` is the shared data folder whose maps and KITTI poses the benchmark reads; with
+    ``map_path`` every window is matched on that map instead (a user's own drive), and there is
+    no simulator beside it (``seeds`` must be empty: it needs the KITTI route of a benchmark
+    sequence)."""
+    check_windows(root, windows, benchmark_maps=map_path is None)
+    if map_path is not None:
+        if seeds:
+            raise InterkeyError("the simulator at the same poses needs the benchmark's maps, not --map")
+        map_data = {str(map_path): read_map(map_path)}
+    else:
+        accuracy.check_data_dir(data_dir, sorted({w.sequence for w in windows}))
+        names = {accuracy.SEQUENCE_MAP[w.sequence] for w in windows}
+        map_data = {m: accuracy.load_benchmark_map(data_dir, _sequence_of(m, windows)) for m in names}
+
+    def map_of(w: WindowSpec) -> str:
+        return str(map_path) if map_path is not None else accuracy.SEQUENCE_MAP[w.sequence]
+
     bundles: dict[tuple[str, str], accuracy.MapBundle] = {}
     geometries: dict[tuple[str, str], MapGeometry | None] = {}
     for mode in modes:
@@ -470,36 +490,25 @@ def run_windows(
     jobs = [(w, mode, seed) for w in windows for mode in modes for seed in (None, *seeds)]
     sims: dict[tuple[str, int], SimulatedSequence] = {}
     for done, (w, mode, seed) in enumerate(jobs, start=1):
-        m = accuracy.SEQUENCE_MAP[w.sequence]
-        bundle, geometry = bundles[m, mode], geometries[m, mode]
+        m = map_of(w)
         cfg = mode_config(base, mode)
         if seed is None:
             seq: ScanSequence = KittiSequence(root / w.sequence, odometry=GROUND_TRUTH)
-            source = "real"
         else:
             cfg = accuracy.with_seed(cfg, seed)
-            key = (w.sequence, seed)
-            if key not in sims:
-                sims[key] = SimulatedSequence.kitti(
+            if (w.sequence, seed) not in sims:
+                sims[w.sequence, seed] = SimulatedSequence.kitti(
                     map_data[m], data_dir, w.sequence, cfg.sim, name=w.sequence
                 )
-            seq, source = sims[key], "sim"
-        sites = real_sites if seed is None else None
+            seq = sims[w.sequence, seed]
         records += window_records(
-            seq,
-            w,
-            bundle,
-            geometry,
-            cfg,
-            mode=mode,
-            source=source,
-            seed=seed,
-            methods=methods,
-            real_sites=sites,
-        )
+            seq, w, bundles[m, mode], geometries[m, mode], cfg, mode=mode,
+            source="real" if seed is None else "sim", seed=seed, methods=methods,
+            real_sites=real_sites if seed is None else None,
+        )  # fmt: skip
         if progress is not None:
             progress(done, len(jobs))
-    return RealWindows(records=records, real_sites=real_sites, bundles=bundles)
+    return RealWindows(records=records, real_sites=real_sites, bundles=bundles, map_of=map_of)
 
 
 def window_records(

@@ -25,9 +25,11 @@ def site_to_site(src: Site, T_G_src: SE2, dst: Site, T_G_dst: SE2) -> np.ndarray
     """(2, 3) float64 affine map of ``dst``'s pixel (col, row) to ``src``'s pixel (col, row),
     given each site frame's pose in G (``T_G_src``, ``T_G_dst``): cv2.warpAffine's inverse map."""
     T_src_dst = T_G_src.inverse() @ T_G_dst
-    rc_dst = np.array([[0.0, 0.0], [0.0, 100.0], [100.0, 0.0]])  # (row, col)
-    xy_dst = pixel_to_metric(rc_dst, dst.size, dst.resolution)
-    rc_src = metric_to_pixel(T_src_dst.apply(xy_dst), src.size, src.resolution)
+    rc_dst = np.array([[0.0, 0.0], [0.0, 100.0], [100.0, 0.0]])  # (row, col) integer indices
+    # OpenCV puts an integer index at the pixel's centre; our continuous (row, col) puts it at
+    # the corner (geo.metric_to_pixel), hence the half-pixel shifts both ways.
+    xy_dst = pixel_to_metric(rc_dst + 0.5, dst.size, dst.resolution)
+    rc_src = metric_to_pixel(T_src_dst.apply(xy_dst), src.size, src.resolution) - 0.5
     return cv2.getAffineTransform(
         rc_dst[:, ::-1].astype(np.float32), rc_src[:, ::-1].astype(np.float32)
     ).astype(np.float64)
