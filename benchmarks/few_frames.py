@@ -62,14 +62,18 @@ def windows_of(root: Path, lengths: list[int]) -> list[rw.WindowSpec]:
 
 def line(records: list[rw.WindowRecord], spec: rw.WindowSpec, method: str) -> str:
     """One window and method: the real record and the simulated seeds' summary."""
-    mine = [r for r in records if r.sequence == spec.sequence and r.frames == spec.frames and r.method == method]
+    mine = [
+        r for r in records if r.sequence == spec.sequence and r.frames == spec.frames and r.method == method
+    ]
     real = next(r for r in mine if r.source == "real")
     sims = [r for r in mine if r.source == "sim"]
     if not real.detected:
         head = "real: no detection"
     else:
         err = "-" if real.position_error_m is None else f"{real.position_error_m:.1f} m"
-        head = f"real: near {real.near_m} m, rank {real.true_rank or '-'}, {'A' if real.accepted else '.'} {err}"
+        head = (
+            f"real: near {real.near_m} m, rank {real.true_rank or '-'}, {'A' if real.accepted else '.'} {err}"
+        )
     top1 = sum(r.true_rank == 1 for r in sims)
     acc = sum(r.accepted and (r.position_error_m or 1e9) <= 5.0 for r in sims)
     shares = [r.true_share for r in sims if r.true_share is not None]

@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 import pytest
-
 from benchmarks.real_windows import DEFAULT_WINDOWS, command, main, parse_args
 
 

@@ -344,6 +344,7 @@ def _real_windows(
 
     from ..evaluation import real_windows as rw
     from ..fileio import atomic_dir, atomic_write_bytes, atomic_write_text
+    from ..viz.site_pair import render_window_pair
 
     cfg = load_config(config)
     specs = rw.parse_windows(windows) if windows is not None else rw.default_windows(root)
@@ -359,8 +360,12 @@ def _real_windows(
                 root, data, specs, cfg, methods=wanted, seeds=seed_list, map_path=map_path, progress=progress
             )
         for spec, ws in result.real_sites.items():
-            png = rw.window_picture(ws, result.bundle(spec), cfg)
-            if png is not None:
+            pair = rw.window_pair(ws, result.bundle(spec), cfg)
+            if pair is not None:
+                png = render_window_pair(
+                    pair.lidar, pair.map_site, pair.T_G_Lc, sequence=spec.sequence, frames=spec.frames,
+                    distance_m=pair.distance_m, outer_radius_m=cfg.describe.outer_radius_m,
+                )  # fmt: skip
                 name = f"{spec.sequence}_f{spec.frames[0]}-{spec.frames[-1]}.png"
                 atomic_write_bytes(tmp / "windows" / name, png)
         summary = rw.summary(result.records, seeds=seed_list, wall_s=time.perf_counter() - start)

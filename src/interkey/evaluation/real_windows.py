@@ -649,12 +649,23 @@ def render_table(records: Sequence[WindowRecord], *, source: str = "real") -> st
     return "\n".join(lines)
 
 
-def window_picture(ws: WindowSite, bundle: accuracy.MapBundle, cfg: Config) -> bytes | None:
-    """PNG of a window's real LiDAR site beside the true map site (the map intersection nearest
-    the detected point), the map site turned into the LiDAR site's frame by the ground truth
-    (:func:`interkey.viz.site_pair.render_site_pair`); None without a detection or map data."""
+@dataclass(frozen=True)
+class WindowPair:
+    """What a window's picture shows: its real LiDAR site, the true map site (the map
+    intersection nearest the detected point, frame S_m in G) and the ground-truth pose
+    ``T_G_Lc`` of the window's centre; ``distance_m`` from the detected point to that node."""
+
+    spec: WindowSpec
+    lidar: Site
+    map_site: Site
+    T_G_Lc: SE2
+    distance_m: float
+
+
+def window_pair(ws: WindowSite, bundle: accuracy.MapBundle, cfg: Config) -> WindowPair | None:
+    """The :class:`WindowPair` of a window (drawn by :func:`interkey.viz.site_pair.render_site_pair`);
+    None without a detection or map data."""
     from ..osm.imprint import MapImprinter
-    from ..viz.site_pair import render_site_pair
 
     site = ws.site
     if site is None or bundle.data is None:
@@ -667,15 +678,7 @@ def window_picture(ws: WindowSite, bundle: accuracy.MapBundle, cfg: Config) -> b
     k = int(np.argmin(np.hypot(*(xy - detected_G).T)))
     map_site = imprinter.site(int(imprinter.nodes[k]))
     dist = float(np.hypot(*(xy[k] - detected_G)))
-    spec = ws.spec
-    return render_site_pair(
-        site, map_site, T_G_Lc,
-        title=f"KITTI {spec.sequence} frames {spec.frames[0]}-{spec.frames[-1]}: the real scans beside "
-        f"the OSM intersection nearest the detection ({dist:.1f} m), in one frame and scale",
-        lidar_title="real LiDAR imprints (SemanticKITTI labels)",
-        map_title=f"OSM imprints of node {map_site.node_id} (ground truth)",
-        query_xy=site.position, radius_m=cfg.describe.outer_radius_m,
-    )  # fmt: skip
+    return WindowPair(spec=ws.spec, lidar=site, map_site=map_site, T_G_Lc=T_G_Lc, distance_m=dist)
 
 
 def sim_spread(records: Sequence[WindowRecord], mode: str) -> dict[tuple[str, str, str], dict[str, object]]:

@@ -109,3 +109,26 @@ def render_site_pair(
     fig.savefig(buf, format="png")
     plt.close(fig)
     return buf.getvalue()
+
+
+def render_window_pair(
+    lidar: Site,
+    map_site: Site,
+    T_G_Lc: SE2,
+    *,
+    sequence: str,
+    frames: tuple[int, ...],
+    distance_m: float,
+    outer_radius_m: float,
+) -> bytes:
+    """PNG of one real window (``interkey benchmark --real``): its LiDAR site beside the true map
+    site (the node nearest the detected point, ``distance_m`` from it) in one frame and scale, the
+    descriptor's disk of radius ``outer_radius_m`` around the detected point."""
+    return render_site_pair(
+        lidar, map_site, T_G_Lc,
+        title=f"KITTI {sequence} frames {frames[0]}-{frames[-1]}: the real scans beside the OSM "
+        f"intersection nearest the detection ({distance_m:.1f} m), in one frame and scale",
+        lidar_title="real LiDAR imprints (SemanticKITTI labels)",
+        map_title=f"OSM imprints of node {map_site.node_id} (ground truth)",
+        query_xy=lidar.position, radius_m=outer_radius_m,
+    )  # fmt: skip
