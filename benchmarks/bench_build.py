@@ -21,8 +21,8 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from interkey.build import build_tiled
 from interkey.config import Config, DatabaseConfig
+from interkey.database.build import build_tiled
 from interkey.sim.region import parse_tiles, write_region
 
 

@@ -53,7 +53,7 @@ def main() -> None:
     if not KITTI00.is_file():
         print(f"(KITTI 00 map not found at {KITTI00})")
         return
-    from interkey.database import build_database
+    from interkey.database.ikdb import build_database
     from interkey.osm.imprint import map_sites
     from interkey.osm.read import read_map
 

@@ -28,9 +28,9 @@ import numpy as np
 from numba import njit
 
 from interkey.config import Config
-from interkey.database import Database, load_database
-from interkey.hamming import HammingIndex
-from interkey.match import Matcher
+from interkey.database.ikdb import Database, load_database
+from interkey.describe.hamming import HammingIndex
+from interkey.matching.match import Matcher
 from interkey.methods import get_method
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -32,22 +32,23 @@ from tempfile import TemporaryDirectory
 import numpy as np
 
 from interkey.config import Config
-from interkey.database import build_database
+from interkey.database.ikdb import build_database
 from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation.accuracy import ground_truth_in
 from interkey.geo import SE2
-from interkey.landmark_memory import remember
 from interkey.lidar.accumulate import KeyframeCache, accumulate
 from interkey.lidar.detect import detect, recentred_site
 from interkey.lidar.imprint import make_imprints
 from interkey.lidar.keyframes import select_keyframes, windows
-from interkey.match import Matcher, SiteMatch, building_shifts, yaw_turns
+from interkey.matching.landmark_memory import remember
+from interkey.matching.match import Matcher, SiteMatch, building_shifts, yaw_turns
+from interkey.matching.verify import verifier_for
 from interkey.osm.read import read_map
-from interkey.pipeline import wants_map_geometry, window_points
+from interkey.pipeline import wants_map_geometry
+from interkey.query import window_points
 from interkey.sim.town import write_town
 from interkey.track.register import MapGeometry, register
 from interkey.types import Scan
-from interkey.verify_geometry import verifier_for
 
 
 class _Recorded:

@@ -35,7 +35,7 @@ from interkey.evaluation import metrics, report
 from interkey.evaluation.parallel import map_jobs
 from interkey.evaluation.spread import mean_std
 from interkey.fileio import atomic_write_text
-from interkey.pipeline import detect_queries
+from interkey.query import detect_queries
 
 from .bench_sim import machine
 from .sensitivity import DB_SECTIONS, REPO

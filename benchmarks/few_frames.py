@@ -1,5 +1,5 @@
 """The start-up case measured: windows of a few frames at the real KITTI junctions, with and
-without the few-frames relaxation (``pipeline.few_frames_config``), real scans and simulator.
+without the few-frames relaxation (``query.few_frames_config``), real scans and simulator.
 
 A drive starts with a vehicle that has seen one junction from a few metres: a window of 3-10
 scans instead of the ``keyframes.window`` keyframes (≈ 100 m). ``few_frames_config`` then asks
@@ -39,7 +39,7 @@ VARIANTS = ("relaxed", "fixed")
 @contextlib.contextmanager
 def building_filter(variant: str) -> Iterator[None]:
     """Within the block, windows are built with (``relaxed``) or without (``fixed``) the
-    few-frames relaxation of :func:`~interkey.pipeline.few_frames_config`."""
+    few-frames relaxation of :func:`~interkey.query.few_frames_config`."""
     original = rw.few_frames_config
     if variant == "fixed":
         rw.few_frames_config = lambda cfg, n: (cfg, [])  # type: ignore[assignment]

@@ -39,7 +39,7 @@ from interkey.evaluation import accuracy
 from interkey.evaluation.spread import mean_std
 from interkey.methods import METHODS
 from interkey.osm.read import read_map
-from interkey.pipeline import detect_queries
+from interkey.query import detect_queries
 from interkey.sim.town import write_town
 
 from . import sensitivity

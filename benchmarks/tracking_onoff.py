@@ -29,16 +29,17 @@ from pathlib import Path
 import numpy as np
 
 from interkey.config import Config, with_overrides
-from interkey.database import build_database
+from interkey.database.ikdb import build_database
 from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation.accuracy import ground_truth_in, matchable_xy, with_seed
 from interkey.evaluation.evaluate import evaluate_run
-from interkey.match import Matcher
+from interkey.matching.match import Matcher
+from interkey.matching.verify import verifier_for
 from interkey.osm.read import read_map
-from interkey.pipeline import detect_queries, localize_frames, match_queries, tracking_for
+from interkey.pipeline import localize_frames, tracking_for
+from interkey.query import detect_queries, match_queries
 from interkey.sim.town import write_town
 from interkey.track.register import MapGeometry
-from interkey.verify_geometry import verifier_for
 
 KEYS = ("top1", "recall_2m", "recall_5m", "estimated", "fix_precision")
 

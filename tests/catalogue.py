@@ -66,7 +66,7 @@ class World:
     @cached_property
     def db(self) -> Path:
         from interkey.config import Config
-        from interkey.database import build_database
+        from interkey.database.ikdb import build_database
         from interkey.osm.read import read_map
 
         path = self.shared / "tiny.npz"
@@ -76,7 +76,7 @@ class World:
     @cached_property
     def db1(self) -> Path:
         """The same database as interkey 0.1 wrote it (schema 1, an .npz archive)."""
-        from interkey.database import load_database
+        from interkey.database.ikdb import load_database
         from test_database import _schema1
 
         return _schema1(load_database(self.db), self.shared / "tiny1.npz")

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from interkey.config import ImageConfig
-from interkey.database import Database
+from interkey.database.ikdb import Database
 from interkey.geo import SE2, Projection, metric_to_pixel
 from interkey.types import Modality, Site
 

@@ -21,20 +21,19 @@ LAYERS: dict[int, tuple[str, ...]] = {
     1: ("config", "geo", "progress", "fileio", "cluster"),
     2: ("types",),
     3: ("formats",),
-    4: ("osm", "lidar", "describe", "hamming", "search", "localize"),
+    4: ("osm", "lidar", "describe", "localize"),
     5: ("baselines", "sim", "track"),
     6: ("methods", "datasets"),
     7: ("database",),
-    8: ("match", "tiles"),
-    9: ("verify_geometry",),
-    10: ("landmark_memory",),
-    11: ("pipeline", "build"),
-    12: ("exports",),
-    13: ("run_folder",),
-    14: ("evaluation",),
-    15: ("viz",),
-    16: ("cli",),
-    17: ("__main__",),
+    8: ("matching",),
+    9: ("query",),
+    10: ("pipeline",),
+    11: ("exports",),
+    12: ("run_folder",),
+    13: ("evaluation",),
+    14: ("viz",),
+    15: ("cli",),
+    16: ("__main__",),
 }
 """Layer of every top-level module or package of ``interkey`` (``"interkey"``: the package's own
 ``__init__``). A module may import modules of its own top-level package and of lower layers only."""
@@ -188,6 +187,13 @@ def test_import_resolution_on_known_modules(graph):
     assert "interkey.formats.kitti" in graph["interkey.datasets.kitti"]
     assert "interkey.formats.tum" in graph["interkey.datasets.odometry"]  # from ..formats import tum
     assert "interkey.sim.world" in graph["interkey.datasets.sim"]
-    assert "interkey.config" in graph["interkey.database"]  # from . import config as cfgmod
-    assert "interkey.osm.imprint" in graph["interkey.database"]  # imported inside a function
+    assert "interkey.config" in graph["interkey.database.ikdb"]  # from .. import config as cfgmod
+    assert "interkey.osm.imprint" in graph["interkey.database.ikdb"]  # imported inside a function
     assert graph["interkey.errors"] == set()
+
+
+def test_the_pipeline_is_only_the_loop():
+    """``pipeline.py`` chains the stages and nothing else: it stays short (the per-window work is
+    :mod:`interkey.query`, the matching :mod:`interkey.matching`)."""
+    lines = (SRC / "pipeline.py").read_text(encoding="utf-8").count("\n")
+    assert lines <= 300, f"pipeline.py has {lines} lines"

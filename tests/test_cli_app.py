@@ -69,7 +69,7 @@ def test_verbose_shows_info_logs(tmp_path, capsys: pytest.CaptureFixture[str]) -
 
     roads, _, _ = write_tiny_map(tmp_path)
     code, _, err = run_cli_capture(["build-db", str(roads), "-o", str(tmp_path / "db.npz"), "-v"], capsys)
-    assert code == 0 and "info: interkey.build:" in err and "tiles of" in err
+    assert code == 0 and "info: interkey.database.build:" in err and "tiles of" in err
     code, _, err = run_cli_capture(["-q", "build-db", str(roads), "-o", str(tmp_path / "db.npz")], capsys)
     assert code == 0 and "info:" not in err
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from clihelp import run_cli_capture
-from interkey.database import load_database
+from interkey.database.ikdb import load_database
 from synthetic import write_tiny_map
 
 _run = run_cli_capture

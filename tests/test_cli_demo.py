@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from clihelp import run_cli_capture
-from interkey.database import load_database
+from interkey.database.ikdb import load_database
 
 
 def test_demo_short_drive(tmp_path: Path, capsys) -> None:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from interkey.config import BaselinesConfig, Config, DescribeConfig
-from interkey.database import (
+from interkey.database.ikdb import (
     SCHEMA_VERSION,
     Database,
     build_database,
@@ -21,7 +21,7 @@ from interkey.database import (
 )
 from interkey.errors import DatabaseError
 from interkey.geo import SE2, Projection
-from interkey.match import Matcher
+from interkey.matching.match import Matcher
 from synthetic import SMALL_IMAGE, small_describe_config, synthetic_site
 
 CFG = Config(

@@ -19,7 +19,7 @@ from interkey.describe.mitigate import _EIGHT, Branch, find_branches, pixel_shif
 from interkey.describe.pattern import interkey_cells_per_ring, polar_cells_turned
 from interkey.geo import RIM_PX, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
 from interkey.lidar.imprint import branch_points, centreline, road_surface
-from interkey.match import building_shifts, yaw_turns
+from interkey.matching.match import building_shifts, yaw_turns
 from interkey.methods import NO_SHIFT, over_shifts
 from synthetic import synthetic_site
 

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from catalogue import write_sequence
 from fuzzing import budget, files_of, json_replaced, mutated, result_or_error
 from interkey import config as cfgmod
-from interkey.database import build_database, load_database
+from interkey.database.ikdb import build_database, load_database
 from interkey.datasets import kitti360
 from interkey.datasets.kitti import KittiSequence
 from interkey.datasets.odometry import read_pose_file
@@ -38,7 +38,8 @@ from interkey.formats.tum import read_tum
 from interkey.geo import Projection
 from interkey.lidar.accumulate import keyframe_points
 from interkey.osm.read import read_map
-from interkey.pipeline import QueryRecord, RunResult
+from interkey.pipeline import RunResult
+from interkey.query import QueryRecord
 from interkey.run_folder import RUN_FILES, read_run, write_run
 from interkey.sim.routes import csv_route
 from interkey.types import Scan

@@ -1,4 +1,4 @@
-"""Landmark memory (interkey.landmark_memory): the candidates an intersection's earlier windows
+"""Landmark memory (interkey.matching.landmark_memory): the candidates an intersection's earlier windows
 registered, carried to its next window, on synthetic queries with known answers. A window whose
 own verification ranks a look-alike first, without retrieving the true crossing at all, gets the
 true crossing back from the window before, at the pose that window measured it; fits of another
@@ -14,11 +14,11 @@ import pytest
 
 from interkey.config import MatchConfig
 from interkey.geo import SE2
-from interkey.landmark_memory import Measured, measured, merged, remember
 from interkey.lidar.keyframes import Window
 from interkey.localize import georeference
-from interkey.match import Candidate, SiteMatch
-from interkey.pipeline import QuerySite, match_queries
+from interkey.matching.landmark_memory import Measured, measured, merged, remember
+from interkey.matching.match import Candidate, SiteMatch
+from interkey.query import QuerySite, match_queries
 from interkey.types import Keypoint, Site
 
 CFG = MatchConfig(landmark_memory=6)
@@ -205,7 +205,7 @@ def test_fits_older_than_the_memory_are_forgotten(memory: int, carried: bool) ->
 
 
 class _Matcher:
-    """A stand-in for :class:`~interkey.match.Matcher` that returns the prepared matches in turn."""
+    """A stand-in for :class:`~interkey.matching.match.Matcher` that returns the prepared matches in turn."""
 
     def __init__(self, matches: list[SiteMatch]) -> None:
         self._matches = iter(matches)

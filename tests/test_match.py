@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from interkey.config import Config
-from interkey.database import Database
+from interkey.database.ikdb import Database
+from interkey.describe.hamming import HammingIndex
 from interkey.errors import DatabaseError, InterkeyError
-from interkey.hamming import HammingIndex
-from interkey.match import Candidate, Matcher, accept, building_shifts, yaw_turns
+from interkey.matching.match import Candidate, Matcher, accept, building_shifts, yaw_turns
 from synthetic import default_buildings, keypoint_database, synthetic_site
 
 
@@ -132,7 +132,7 @@ def test_matcher_describes_queries_with_the_database_settings_only():
 
 
 def test_an_empty_database_returns_no_candidates(tmp_path):
-    from interkey.database import load_database
+    from interkey.database.ikdb import load_database
 
     db = _db(np.zeros((0, 36), np.uint8))
     assert Matcher(db).query(np.zeros(36, np.uint8)) == []

@@ -10,7 +10,7 @@ import numpy as np
 from interkey.geo import SE2
 from interkey.lidar.imprint import persistent_pixels
 from interkey.localize import Fix, consistent_fixes
-from interkey.match import Candidate, distinctive
+from interkey.matching.match import Candidate, distinctive
 
 
 def _cand(rank: int, node: int, distance: int) -> Candidate:
@@ -86,7 +86,7 @@ def test_every_branch_policy_lists_the_characteristic_orientation_first() -> Non
 def test_every_orientation_in_one_pass_keeps_each_row_once_at_its_smallest_distance() -> None:
     """Two query keypoints (orientations): each database row once, at the smaller of its two
     distances, and the orientation of the best candidate reported."""
-    from interkey.match import Matcher
+    from interkey.matching.match import Matcher
     from synthetic import keypoint_database
 
     rows = np.zeros((4, 36), np.uint8)  # InterKey's 36 bytes; only the first differs

@@ -21,7 +21,7 @@ from interkey.errors import InterkeyError
 from interkey.evaluation import accuracy
 from interkey.evaluation import real_windows as rw
 from interkey.geo import SE2, metric_to_pixel
-from interkey.match import Candidate
+from interkey.matching.match import Candidate
 from interkey.osm.read import read_map
 from interkey.sim.export import write_kitti
 from interkey.sim.town import write_town

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from interkey.build import build_tiled
 from interkey.config import Config, DatabaseConfig
-from interkey.database import build_database, load_database
+from interkey.database.build import build_tiled
+from interkey.database.ikdb import build_database, load_database
 from interkey.errors import InterkeyError
 from interkey.osm.graph import drivable_graph, intersection_nodes
 from interkey.osm.read import read_map

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from interkey.search import BLOCK, SearchIndex
+from interkey.database.search import BLOCK, SearchIndex
 
 
 def reference(bits: np.ndarray, queries: np.ndarray, k: int, rows: np.ndarray | None = None):
@@ -92,7 +92,7 @@ def test_small_and_empty_databases() -> None:
 
 
 def test_ring_key_preselection() -> None:
-    from interkey.search import nearest_features, segment_counts
+    from interkey.database.search import nearest_features, segment_counts
 
     rng = np.random.default_rng(9)
     bits = rng.integers(0, 256, (700, 60), dtype=np.uint8)

@@ -271,7 +271,8 @@ def test_sequence_rejects_an_agreeing_false_fix_of_a_repeated_block_and_accepts_
 
 def test_localize_frames_takes_the_configured_check_and_the_tracking() -> None:
     from interkey.config import LocalizeConfig
-    from interkey.pipeline import QueryRecord, localize_frames
+    from interkey.pipeline import localize_frames
+    from interkey.query import QueryRecord
 
     T = _straight_drive(400)
     dets = _detections_at_junctions(T, 5)

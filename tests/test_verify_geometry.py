@@ -1,4 +1,4 @@
-"""Geometric verification (interkey.verify_geometry): a query's candidates re-ranked by how well the
+"""Geometric verification (interkey.matching.verify): a query's candidates re-ranked by how well the
 window's points fit the map at the pose each implies, on synthetic maps with known answers: a
 look-alike crossing that the descriptor ranks first loses to the true one, and a repeated block
 (two crossings the points fit equally well) is refused unless the descriptor's own decision
@@ -14,10 +14,8 @@ import pytest
 
 from interkey.config import MatchConfig, RegisterConfig
 from interkey.geo import SE2
-from interkey.match import Candidate, SiteMatch
-from interkey.track.register import LineSamples, MapGeometry, ScanPoints
-from interkey.types import Keypoint, Site
-from interkey.verify_geometry import (
+from interkey.matching.match import Candidate, SiteMatch
+from interkey.matching.verify import (
     GeometricVerifier,
     fit_order,
     geometric_decision,
@@ -25,6 +23,8 @@ from interkey.verify_geometry import (
     registration_picks,
     rough_fits,
 )
+from interkey.track.register import LineSamples, MapGeometry, ScanPoints
+from interkey.types import Keypoint, Site
 
 REG = RegisterConfig()
 MATCH = MatchConfig()

@@ -451,7 +451,8 @@ class MatchConfig(_Section):
         6,
         "landmark memory (beyond the paper, needs verify_geometry): a query's candidates also hold the "
         "intersections that the last this many windows of the same intersection registered, each at its "
-        "best fit over them, re-ranked and decided again (interkey.landmark_memory; 0: each window alone)",
+        "best fit over them, re-ranked and decided again (interkey.matching.landmark_memory; 0: each "
+        "window alone)",
         min=0,
         max=1000,
     )

@@ -33,14 +33,15 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from .config import RECALL_RADII_M
-from .database import Database
+from .database.ikdb import Database
 from .formats import geojson
 from .formats.gpx import Track, write_gpx
 from .formats.tum import planar_poses, write_tum
 from .geo import SE2, Projection
 
 if TYPE_CHECKING:
-    from .pipeline import QueryRecord, RunResult
+    from .pipeline import RunResult
+    from .query import QueryRecord
 
 
 class Judged(Protocol):

@@ -11,7 +11,7 @@ the plain Hamming distance and the relative yaw is 0. BRISK takes InterKey's ori
 default (``baselines.brisk_orientation``), so that a query is described in every branch
 orientation for both; its own gradient orientation is the other choice. Scan Context takes the
 minimum over sector shifts and the best shift is the relative yaw. Distances go through a
-:class:`~interkey.hamming.BinaryIndex` built once per database (the matcher's hot loop).
+:class:`~interkey.describe.hamming.BinaryIndex` built once per database (the matcher's hot loop).
 
 A method's ``sections`` name the configuration sections that decide its descriptors: a query can
 only be compared with a database described with the same values of them
@@ -32,11 +32,11 @@ import numpy as np
 from .baselines import brisk, scan_context
 from .config import Config, MatchConfig
 from .describe import default_policy, describe_shifted
+from .describe.hamming import BinaryIndex, HammingIndex
 from .describe.mitigate import NO_SHIFT, Mitigation, mitigate_site, shift_buildings
 from .describe.orient import SymmetricPolicy, determine_orientation
 from .describe.pattern import interkey_cells_per_ring, n_bytes
 from .errors import InterkeyError
-from .hamming import BinaryIndex, HammingIndex
 from .types import Description, Site
 
 METHODS = ("interkey", "scan-context", "brisk")
@@ -82,10 +82,10 @@ class DescriptorMethod(Protocol):
     ) -> Description:
         """Keypoints of a site (the policy matters to InterKey and BRISK only); with ``turns``
         (radians) each keypoint also turned by each of them, orientation-major (a query's
-        orientation refinement, :func:`interkey.match.yaw_turns`; a map site is described with
+        orientation refinement, :func:`interkey.matching.match.yaw_turns`; a map site is described with
         ``(0.0,)``); with ``shifts`` ((dx, dy) metres, frame S) all of them again with the
         building imprint shifted by each, shift-major (the query's offset search,
-        :func:`interkey.match.building_shifts`; :func:`over_shifts`)."""
+        :func:`interkey.matching.match.building_shifts`; :func:`over_shifts`)."""
         ...
 
     def index(self, db: np.ndarray) -> BinaryIndex:

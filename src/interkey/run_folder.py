@@ -26,15 +26,16 @@ import yaml
 
 from . import config as cfgmod
 from .config import Config
-from .database import Database, load_database
+from .database.ikdb import Database, load_database
 from .errors import InputFileError, brief, clip
 from .exports import write_run_files
 from .fileio import atomic_dir
 from .formats import kitti
 from .geo import SE2, Projection
-from .match import Candidate
+from .matching.match import Candidate
 from .methods import LOCALIZERS
-from .pipeline import QueryRecord, RunResult
+from .pipeline import RunResult
+from .query import QueryRecord
 from .types import ScanSequence
 
 RUN_MARKER = "run.json"

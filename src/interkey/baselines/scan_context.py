@@ -21,10 +21,10 @@ import math
 import numpy as np
 
 from ..config import BaselinesConfig
+from ..describe.hamming import HammingIndex
 from ..describe.mitigate import Mitigation
 from ..describe.pattern import n_bytes, pack_cells, polar_cells, set_pixel_offsets
 from ..geo import SE2
-from ..hamming import HammingIndex
 from ..types import Description, Keypoint
 
 
@@ -52,7 +52,7 @@ def describe_mitigated(
 ) -> Description:
     """One keypoint at the refined point with yaw 0 (the site frame's axes), or the mitigation's
     reason; with ``turns`` (radians) one keypoint per turn, its grid turned by it (the
-    orientation refinement below one sector's width, :func:`interkey.match.yaw_turns`)."""
+    orientation refinement below one sector's width, :func:`interkey.matching.match.yaw_turns`)."""
     if not mit.ok or mit.refined is None:
         return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
     offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.scan_context_radius_m)

@@ -48,7 +48,7 @@ def build_db(
 ) -> None:
     """Describe every intersection of a map, tile by tile, and write the descriptor database (one
     file, memory-mapped when opened). The same map gives the same bytes with any --workers."""
-    from ..build import build_tiled
+    from ..database.build import build_tiled
     from ..methods import get_method
 
     cfg = with_road_preset(load_config(config), roads)
@@ -69,7 +69,7 @@ def build_db(
 @db_app.command("info")
 def db_info(db_path: Path = typer.Argument(..., help="Database file.", show_default=False)) -> None:
     """Print a database's summary as `key: value` lines."""
-    from ..database import load_database
+    from ..database.ikdb import load_database
 
     _echo_info(load_database(db_path).info())
 
@@ -88,7 +88,7 @@ def db_export(
     ),
 ) -> None:
     """Export a database's keypoints as GeoJSON, for QGIS or a web map."""
-    from ..database import load_database
+    from ..database.ikdb import load_database
     from ..exports import keypoints_collection
     from ..formats.geojson import write_geojson
 

@@ -26,9 +26,9 @@ from .run_cmds import (
 
 if TYPE_CHECKING:
     from ..config import MatchConfig
-    from ..database import Database
-    from ..match import Candidate
-    from ..pipeline import WindowQuery
+    from ..database.ikdb import Database
+    from ..matching.match import Candidate
+    from ..query import WindowQuery
     from ..types import Keypoint, Site
 
 
@@ -81,15 +81,16 @@ def query(
     candidates and the pose they imply; where the sequence has ground truth and a georeference,
     also `true_rank: R` (rank of the first true candidate, `none` if absent) and
     `position_error_m: X`."""
-    from ..database import load_database
+    from ..database.ikdb import load_database
     from ..datasets.kitti import GROUND_TRUTH
     from ..datasets.readers import detect_format
     from ..fileio import check_not_input
     from ..formats import kitti as kf
-    from ..match import Matcher
+    from ..matching.match import Matcher
+    from ..matching.verify import verifier_for
     from ..methods import decision_threshold
-    from ..pipeline import few_frames_config, frames_window, map_geometry, query_window
-    from ..verify_geometry import verifier_for
+    from ..pipeline import map_geometry
+    from ..query import few_frames_config, frames_window, query_window
 
     if out is not None:
         check_not_input(out, db, map_path, config)
@@ -133,7 +134,7 @@ def query(
 
 
 def _print_result(result: WindowQuery, database: Database, threshold: int, match_cfg: MatchConfig) -> None:
-    from ..verify_geometry import geometric_decision
+    from ..matching.verify import geometric_decision
 
     rec = result.record
     frame = f"L_{rec.centre}"

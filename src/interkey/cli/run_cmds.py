@@ -21,7 +21,7 @@ from .app import ConfigOption, app, console, load_config, out_option, progress_b
 
 if TYPE_CHECKING:
     from ..config import Config
-    from ..database import Database
+    from ..database.ikdb import Database
     from ..types import ScanSequence
 
 log = logging.getLogger("interkey.cli")
@@ -144,7 +144,7 @@ def localize(
     odometry in between. Writes into OUT: config.yaml, poses.txt (KITTI, frame G, a nan row per
     frame without an estimate), poses_tum.txt (TUM, frames with an estimate, for evo),
     trajectory.csv, trajectory.geojson, trajectory.gpx, matches.geojson, queries.jsonl and run.json."""
-    from ..database import load_database
+    from ..database.ikdb import load_database
     from ..fileio import claim_output
     from ..methods import LOCALIZERS, METHODS
     from ..pipeline import run

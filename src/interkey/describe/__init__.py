@@ -68,7 +68,7 @@ def describe_mitigated(
     """Steps 2 and 3 of :func:`describe` on an already mitigated site.
 
     ``turns`` (radians): each characteristic orientation is also encoded turned by each of them
-    (the orientation refinement of a query, :func:`interkey.match.yaw_turns`), keypoints ordered
+    (the orientation refinement of a query, :func:`interkey.matching.match.yaw_turns`), keypoints ordered
     orientation-major in the order of ``turns``; ``(0.0,)`` is the paper's."""
     if not mit.ok or mit.refined is None:
         return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
@@ -102,7 +102,7 @@ def describe_shifted(
     """:func:`describe_mitigated` of ``mit`` with its building imprint shifted by each of
     ``shifts`` ((dx, dy) metres, frame S; :func:`~.mitigate.shift_buildings`): the keypoints of
     all of them shift-major, in the order of ``shifts``, every keypoint at its unshifted pose (the
-    query's offset search, :func:`interkey.match.building_shifts`).
+    query's offset search, :func:`interkey.matching.match.building_shifts`).
 
     Bit for bit what :func:`interkey.methods.over_shifts` gives with :func:`describe_mitigated`,
     with the work that no shift changes done once: the orientation, the road imprint's cells and

@@ -182,7 +182,7 @@ def shift_buildings(mit: Mitigation, shift_m: tuple[float, float]) -> Mitigation
     are empty. Everything else is shared with ``mit``. A mitigation without imprints, or a shift
     that rounds to no pixel, is returned as it is.
 
-    Used by the query's offset search (:func:`interkey.match.building_shifts`): OSM traces roads
+    Used by the query's offset search (:func:`interkey.matching.match.building_shifts`): OSM traces roads
     and buildings apart, so at a junction the map's road can sit a few metres off the buildings
     where the LiDAR sees it, and the pattern then reads the buildings displaced."""
     if mit.building is None:

@@ -32,29 +32,22 @@ import numpy as np
 from .. import config as cfgmod
 from ..baselines import osm_context
 from ..config import Config
-from ..database import Database, build_database
+from ..database.ikdb import Database, build_database
 from ..datasets.sim import SimulatedSequence
 from ..errors import InterkeyError
 from ..exports import write_evaluation_files
 from ..fileio import atomic_write_text
 from ..geo import Projection
-from ..match import Matcher
+from ..matching.match import Matcher
+from ..matching.verify import verifier_for
 from ..methods import LOCALIZERS, METHODS, decision_threshold, descriptor_bits
 from ..osm.graph import drivable_graph, intersection_nodes
 from ..osm.read import read_map
-from ..pipeline import (
-    QuerySite,
-    RunResult,
-    detect_queries,
-    localize_frames,
-    match_queries,
-    tracking_for,
-    wants_map_geometry,
-)
+from ..pipeline import RunResult, localize_frames, tracking_for, wants_map_geometry
 from ..progress import ProgressFn
+from ..query import QuerySite, detect_queries, match_queries
 from ..track.register import MapGeometry
 from ..types import MapData, Scan, ScanSequence
-from ..verify_geometry import verifier_for
 from . import metrics, report, spread
 from .evaluate import SequenceEvaluation, evaluate_run
 from .published import display_name

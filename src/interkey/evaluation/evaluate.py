@@ -24,7 +24,7 @@ from ..geo import SE2
 from . import metrics
 
 if TYPE_CHECKING:  # for the annotation only: this module stays a pure computation
-    from ..pipeline import QueryRecord
+    from ..query import QueryRecord
 
 TOP_N = 10
 
@@ -112,7 +112,7 @@ def evaluate_run(
     Parameters
     ----------
     records
-        The run's :class:`interkey.pipeline.QueryRecord` list.
+        The run's :class:`interkey.query.QueryRecord` list.
     poses
         (N, 3) estimated x, y, yaw per frame in G (NaN: no estimate).
     gt_G
@@ -185,7 +185,7 @@ class QueryJudgement:
 
 
 def judge_query(record: QueryRecord, gt_G: np.ndarray, cfg: EvaluationConfig) -> QueryJudgement:
-    """Judge one :class:`interkey.pipeline.QueryRecord` with ``gt_G`` (N, 3) ground-truth x, y,
+    """Judge one :class:`interkey.query.QueryRecord` with ``gt_G`` (N, 3) ground-truth x, y,
     yaw per frame in G, as :func:`evaluate_run` judges every query of a run."""
     c = gt_G[record.centre]
     T_G_Lc = SE2(c[0], c[1], c[2])

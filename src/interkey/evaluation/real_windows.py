@@ -2,8 +2,8 @@
 every window of real labelled scans, and the simulator at the same poses beside them.
 
 A *window* is a run of consecutive frames of one KITTI-layout folder (``00:0-9``), accumulated
-as one query window (:func:`interkey.pipeline.frames_window`, the few-frames settings of
-:func:`interkey.pipeline.few_frames_config`). For each window, method (InterKey, Scan Context,
+as one query window (:func:`interkey.query.frames_window`, the few-frames settings of
+:func:`interkey.query.few_frames_config`). For each window, method (InterKey, Scan Context,
 BRISK; OSM Context per frame of the window) and mode (the defaults, the paper's), one
 :class:`WindowRecord` says:
 
@@ -43,14 +43,14 @@ from ..errors import InterkeyError
 from ..geo import SE2, wrap_angle
 from ..lidar.accumulate import accumulate
 from ..lidar.detect import window_site
-from ..match import Candidate, Matcher
+from ..matching.match import Candidate, Matcher
+from ..matching.verify import verifier_for
 from ..methods import LOCALIZERS, METHODS, descriptor_bits
 from ..osm.read import read_map
-from ..pipeline import QueryRecord, QuerySite, few_frames_config, frames_window, match_queries, window_points
 from ..progress import ProgressFn
+from ..query import QueryRecord, QuerySite, few_frames_config, frames_window, match_queries, window_points
 from ..track.register import MapGeometry
 from ..types import ScanSequence, Site
-from ..verify_geometry import verifier_for
 from . import accuracy
 from .evaluate import judge_query
 

@@ -183,7 +183,7 @@ def iter_map_records(
 ) -> Iterator[_RawRoad | _RawPolygon]:
     """The raw road and polygon records (degrees, unprojected) that :func:`read_map` would
     assemble, in reading order, streamed from an OSM file (a GeoJSON file is parsed whole): the
-    tiled build splits them into tiles (:mod:`interkey.tiles`) and :func:`assemble_records` turns
+    tiled build splits them into tiles (:mod:`interkey.database.tiles`) and :func:`assemble_records` turns
     a tile's into :class:`MapData`. ``buildings`` as in :func:`read_map`."""
     path = Path(path)
     fmt = map_format(path)

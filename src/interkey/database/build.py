@@ -1,6 +1,6 @@
 """The database build of a whole map, tile by tile, on one process or on ``dask.distributed`` workers.
 
-:func:`build_tiled` splits the map once (:func:`interkey.tiles.split_records`), describes every
+:func:`build_tiled` splits the map once (:func:`interkey.database.tiles.split_records`), describes every
 tile's owned intersections -- in this process for one worker, on a ``LocalCluster`` of N worker
 processes, or on an existing cluster given by its scheduler address -- and merges the tiles by
 node id into the :class:`~interkey.database.Database` the one-process build makes, byte for byte
@@ -20,13 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from .config import Config
-from .database import _SITE_ARRAYS, Database, database_from_tables
-from .errors import DatabaseError, MapError
-from .geo import Projection
-from .methods import get_method
-from .osm.read import iter_map_records
-from .progress import ProgressFn
+from ..config import Config
+from ..errors import DatabaseError, MapError
+from ..geo import Projection
+from ..methods import get_method
+from ..osm.read import iter_map_records
+from ..progress import ProgressFn
+from .ikdb import _SITE_ARRAYS, Database, database_from_tables
 from .tiles import Split, TileGrid, TileResult, describe_tile, split_records
 
 log = logging.getLogger(__name__)
@@ -113,7 +113,7 @@ def _run(
         return out
     from dask.distributed import Client, as_completed
 
-    from .cluster import local_cluster, quiet_close
+    from ..cluster import local_cluster, quiet_close
 
     cluster = local_cluster(workers) if scheduler is None else None
     try:

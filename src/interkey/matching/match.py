@@ -3,7 +3,7 @@ distance, and the decisions taken on the candidates.
 
 The paper organises the database "into a hash table"; what matters is exact Hamming retrieval, so
 the matcher scans the whole database with XOR + popcount over 64-bit words in the database's
-search layout (:class:`~interkey.search.SearchIndex`): every variant of a query -- its branch
+search layout (:class:`~interkey.database.search.SearchIndex`): every variant of a query -- its branch
 orientations, Scan Context's sector shifts -- in one pass over memory, and with a prior only the
 grid cells around it. A top-10 query of a million InterKey keypoints takes about as long as one
 read of the descriptors (``benchmarks/bench_match.py``, which also times faiss
@@ -39,14 +39,14 @@ from functools import cached_property, partial
 
 import numpy as np
 
-from .config import Config, MatchConfig
-from .database import Database
-from .describe.orient import SymmetricPolicy
-from .errors import DatabaseError, InterkeyError
-from .geo import SE2
-from .methods import NO_SHIFT, decision_threshold, describe_settings_differences, get_method
-from .search import map_threads, nearest_features, segment_counts
-from .types import Keypoint, Site
+from ..config import Config, MatchConfig
+from ..database.ikdb import Database
+from ..database.search import map_threads, nearest_features, segment_counts
+from ..describe.orient import SymmetricPolicy
+from ..errors import DatabaseError, InterkeyError
+from ..geo import SE2
+from ..methods import NO_SHIFT, decision_threshold, describe_settings_differences, get_method
+from ..types import Keypoint, Site
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -63,7 +63,7 @@ class Candidate:
       method's relative yaw, so that it is the map pose of the query's keypoint frame (eq. 8 uses
       it with the query's ``T_Lc_I``).
     * ``fit`` -- share of the window's points that fit the map at the pose this candidate implies,
-      in [0, 1] (:mod:`interkey.verify_geometry`); ``None`` when it was not tried.
+      in [0, 1] (:mod:`interkey.matching.verify`); ``None`` when it was not tried.
     """
 
     rank: int

@@ -3,7 +3,7 @@ next window (beyond the paper, ``match.landmark_memory``).
 
 The keyframe windows overlap by all but one keyframe, so the vehicle sees one intersection in
 several windows in a row, each a query of its own. The geometric verification
-(:mod:`interkey.verify_geometry`) judges each of them alone, and its fit of the true intersection
+(:mod:`interkey.matching.verify`) judges each of them alone, and its fit of the true intersection
 varies from window to window: a branch is seen in part, or buildings come into view as the car
 drives through. One window may then rank a look-alike first, or not retrieve the true intersection
 at all, where the window before had registered it with a clear fit.
@@ -21,7 +21,7 @@ them (its own or an earlier window's), and re-ranked by it:
   that the fit was measured at;
 * only what each window measured itself is remembered, so that a fit never outlives the window
   that measured it by more than ``match.landmark_memory`` queries;
-* the decision is the geometric one (:func:`~interkey.verify_geometry.geometric_decision`) on the
+* the decision is the geometric one (:func:`~interkey.matching.verify.geometric_decision`) on the
   merged candidates, and the window's own decision stands where the merged best is its own best.
 
 It is causal: a query reads only windows made before it. The sequential verification of the fixes
@@ -37,12 +37,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import MatchConfig
-from .geo import SE2
+from ..config import MatchConfig
+from ..geo import SE2
+from ..track.verify import Detection, landmarks_of
+from ..types import Keypoint, Site
 from .match import Candidate, SiteMatch
-from .track.verify import Detection, landmarks_of
-from .types import Keypoint, Site
-from .verify_geometry import geometric_decision, top_positions
+from .verify import geometric_decision, top_positions
 
 
 @dataclass(frozen=True)

@@ -33,14 +33,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config, MatchConfig, RegisterConfig
-from .geo import SE2
-from .localize import georeference
+from ..config import Config, MatchConfig, RegisterConfig
+from ..geo import SE2
+from ..localize import georeference
+from ..methods import DescriptorMethod, decision_threshold
+from ..track.nearest import near_counts
+from ..track.register import MapGeometry, ScanPoints, register
+from ..types import Site
 from .match import Candidate, SiteMatch, first_per_intersection
-from .methods import DescriptorMethod, decision_threshold
-from .track.nearest import near_counts
-from .track.register import MapGeometry, ScanPoints, register
-from .types import Site
 
 
 def implied_poses(site: Site, match: SiteMatch) -> list[SE2]:
@@ -120,7 +120,7 @@ def candidate_fits(
     after a registration from the implied pose (every :data:`FIT_STRIDE`-th point), in [0, 1];
     ``None`` for the others (not tried). Only the first ``pool`` candidates are tried (every one
     when ``None``): those after them fill the distinct top-N
-    (:meth:`~interkey.match.Matcher.site_matcher`)."""
+    (:meth:`~interkey.matching.match.Matcher.site_matcher`)."""
     poses = implied_poses(site, match)
     rough = rough_fits(scan, geometry, poses[:pool], cfg.max_distance_m)
     tried = registration_picks(rough, [c.node_id for c in match.candidates[:pool]], registrations)
@@ -180,7 +180,7 @@ class GeometricVerifier:
         return max(self.match_cfg.top_n, self.match_cfg.verify_pool)
 
     def __call__(self, site: Site, match: SiteMatch, scan: ScanPoints | None) -> SiteMatch:
-        """``match`` re-ranked by fit (each candidate with its :attr:`~interkey.match.Candidate.fit`)
+        """``match`` re-ranked by fit (each candidate with its :attr:`~interkey.matching.match.Candidate.fit`)
         and cut to ``match.top_n`` (distinct intersections with ``match.distinct_candidates``: the
         pool keeps every keypoint), ranks renumbered, the keypoint that retrieved the new best its
         keypoint, and the geometric decision; without points or candidates only cut so."""

@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .errors import InterkeyError
+from ..errors import InterkeyError
 
 
 class BinaryIndex(Protocol):

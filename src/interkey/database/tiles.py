@@ -37,10 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from .config import Config
-from .errors import InterkeyError, MapError
-from .geo import Projection
-from .progress import ProgressFn
+from ..config import Config
+from ..errors import InterkeyError, MapError
+from ..geo import Projection
+from ..progress import ProgressFn
 
 _DEG_LAT_M = 110_000.0
 """A conservative (short) length of one degree of latitude, metres (it is 110 574 m or more)."""
@@ -235,9 +235,9 @@ def describe_tile(
     source: str,
 ) -> TileResult:
     """Imprint and describe the intersections that tile ``key`` owns, from its spill file."""
-    from .database import describe_sites
-    from .osm.imprint import MapImprinter
-    from .osm.read import assemble_records
+    from ..osm.imprint import MapImprinter
+    from ..osm.read import assemble_records
+    from .ikdb import describe_sites
 
     records = list(read_spill(path))
     roads = [r for r in records if hasattr(r, "node_ids")]

@@ -12,7 +12,7 @@ written atomically. Arrays: the keypoint table ``node_id`` (K,) int64, ``xy`` (K
 ``latlon`` (K, 2) float64, ``yaw`` (K,) float64, ``bits`` (K, nbytes) uint8, ``symmetric`` (K,)
 bool; the intersection table ``site_node_id`` (I,) int64, ``site_xy`` (I, 2) float64 (node
 position in G), ``site_keypoints`` (I,) int32, ``site_branches`` (I,) int32, ``site_reason`` (I,)
-unicode ('' when described); and the search layout of :class:`~interkey.search.SearchIndex`:
+unicode ('' when described); and the search layout of :class:`~interkey.database.search.SearchIndex`:
 ``search_blocks`` (ceil(K / B), W, B) uint64, ``search_perm`` (K,) int64, ``search_xy`` (K, 2)
 float64, ``grid_cell_key`` (C,) int64, ``grid_cell_start`` (C + 1,) int64. The header's metadata:
 ``format`` ("interkey-database"), ``schema_version`` (2), ``method``, ``descriptor_bytes``,
@@ -40,17 +40,17 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from . import config as cfgmod
-from .config import Config
-from .errors import DatabaseError, InputFileError, InterkeyError, brief, clip
-from .formats.arrays import is_array_file, read_arrays, write_arrays
-from .formats.npz import read_npz
-from .geo import Projection
-from .methods import METHODS, get_method
-from .progress import ProgressFn
+from .. import __version__
+from .. import config as cfgmod
+from ..config import Config
+from ..errors import DatabaseError, InputFileError, InterkeyError, brief, clip
+from ..formats.arrays import is_array_file, read_arrays, write_arrays
+from ..formats.npz import read_npz
+from ..geo import Projection
+from ..methods import METHODS, get_method
+from ..progress import ProgressFn
+from ..types import MapData, Site
 from .search import DEFAULT_CELL_M, SearchIndex, grid_keys
-from .types import MapData, Site
 
 log = logging.getLogger(__name__)
 
@@ -380,7 +380,7 @@ def build_database(
 ) -> Database:
     """Describe every intersection node of ``data`` (the drivable graph of ``cfg.roads``) with
     ``method`` and collect the keypoints. ``progress(done, total)`` counts intersections."""
-    from .osm.imprint import MapImprinter  # the map side is needed only to build
+    from ..osm.imprint import MapImprinter  # the map side is needed only to build
 
     imprinter = MapImprinter(data, cfg)
     log.info("%s: describing %d intersections with %s", data.source, len(imprinter.nodes), method)
