@@ -1,14 +1,15 @@
-"""The start-up case measured: windows of a few frames at the real KITTI junctions, with and
-without the few-frames relaxation (``query.few_frames_config``), real scans and simulator.
+"""The start-up case measured: windows of a few frames at the real KITTI junctions, with the
+building persistence filter kept (the defaults, ``query.few_frames_config``) and with the earlier
+share rule, real scans and simulator.
 
 A drive starts with a vehicle that has seen one junction from a few metres: a window of 3-10
-scans instead of the ``keyframes.window`` keyframes (≈ 100 m). ``few_frames_config`` then asks
-the building persistence filter for the same *share* of the frames (3 of 21 -> 1 of 10). This
-script measures what that does, for windows of 3, 5 and 10 frames from frame 0 of every real
-sequence with a junction in view (00, 05, 08; and 02, 06 where none is near), every descriptor
-method, the defaults: from the real scans (SemanticKITTI labels) and from the simulator at the
-same poses (``--seeds``). "fixed" keeps ``lidar.building_min_keyframes`` as it is (3: a building
-pixel must be seen in three frames).
+scans instead of the ``keyframes.window`` keyframes (≈ 100 m). ``kept`` (the defaults) asks the
+building persistence filter for its ``lidar.building_min_keyframes`` frames (3), capped at the
+window's frame count; ``share`` is the rule this replaced, the same *share* of the frames as of
+K keyframes (3 of 21 -> 1 of 3-10). This script measures both, for windows of 3, 5 and 10 frames
+from frame 0 of every real sequence with a junction in view (00, 05, 08; and 02, 06 where none is
+near), every descriptor method, the defaults: from the real scans (SemanticKITTI labels) and from
+the simulator at the same poses (``--seeds``). Results: ``docs/real_windows.md``.
 
     python -m benchmarks.few_frames [--real ../shared/data/real_kitti/sequences]
         [--data ../shared/data] [--lengths 3,5,10] [--seeds 0,1,2] [--json FILE]
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import time
 from collections.abc import Iterator
@@ -32,17 +34,29 @@ from interkey.config import Config
 from interkey.evaluation import real_windows as rw
 from interkey.methods import METHODS
 
-VARIANTS = ("relaxed", "fixed")
-"""``relaxed``: the defaults (``few_frames_config``); ``fixed``: the building filter unchanged."""
+VARIANTS = ("kept", "share")
+"""``kept``: the defaults (``few_frames_config``); ``share``: the earlier share rule."""
+
+
+def share_rule(cfg: Config, n_frames: int) -> tuple[Config, list[tuple[str, object, object]]]:
+    """The rule ``few_frames_config`` replaced: the building filter asks for the same share of
+    ``n_frames`` as of ``keyframes.window`` keyframes, rounded, at least 1."""
+    k = cfg.keyframes.window
+    min_kf = cfg.lidar.building_min_keyframes
+    relaxed = max(1, min(min_kf, round(min_kf * n_frames / k))) if n_frames < k else min_kf
+    if relaxed == min_kf:
+        return cfg, []
+    out = cfg.replace(lidar=dataclasses.replace(cfg.lidar, building_min_keyframes=relaxed))
+    return out, [("lidar.building_min_keyframes", min_kf, relaxed)]
 
 
 @contextlib.contextmanager
 def building_filter(variant: str) -> Iterator[None]:
-    """Within the block, windows are built with (``relaxed``) or without (``fixed``) the
-    few-frames relaxation of :func:`~interkey.query.few_frames_config`."""
+    """Within the block, windows are built with the defaults (``kept``) or the earlier share rule
+    (``share``)."""
     original = rw.few_frames_config
-    if variant == "fixed":
-        rw.few_frames_config = lambda cfg, n: (cfg, [])  # type: ignore[assignment]
+    if variant == "share":
+        rw.few_frames_config = share_rule  # type: ignore[assignment]
     try:
         yield
     finally:
@@ -100,7 +114,7 @@ def main() -> None:
                 args.real, args.data, specs, Config(), methods=METHODS, modes=("defaults",), seeds=seeds
             )
         out[variant] = [r.to_dict() for r in result.records]
-        print(f"== {variant} ({'few_frames_config' if variant == 'relaxed' else 'building_min_keyframes 3'})")
+        print(f"== {variant} ({'few_frames_config' if variant == 'kept' else 'the share rule'})")
         for spec in specs:
             for m in METHODS:
                 label = f"{spec.sequence} f{spec.frames[0]}-{spec.frames[-1]} {m:<12}"

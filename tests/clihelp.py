@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import typer
 
 from interkey.cli import main
 
@@ -21,3 +22,21 @@ def run_cli_capture(args: list[object], capsys: pytest.CaptureFixture[str]) -> t
     code = run_cli(args)
     out, err = capsys.readouterr()
     return code, out, err
+
+
+def command_paths() -> list[list[str]]:
+    """Every command and command group of ``interkey`` as its words (``["db", "info"]``), the
+    root (``[]``) first."""
+    from interkey.cli import app
+
+    def walk(group: typer.Typer, words: list[str]) -> list[list[str]]:
+        out = [words]
+        for info in group.registered_commands:
+            assert info.callback is not None
+            out.append([*words, info.name or info.callback.__name__.replace("_", "-")])
+        for sub in group.registered_groups:
+            assert sub.typer_instance is not None and isinstance(sub.name, str)
+            out.extend(walk(sub.typer_instance, [*words, sub.name]))
+        return out
+
+    return walk(app, [])

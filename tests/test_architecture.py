@@ -10,6 +10,8 @@ is a module, else of the package itself.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -21,7 +23,7 @@ LAYERS: dict[int, tuple[str, ...]] = {
     1: ("config", "geo", "progress", "fileio", "cluster"),
     2: ("types",),
     3: ("formats",),
-    4: ("osm", "lidar", "describe", "localize"),
+    4: ("osm", "lidar", "describe", "pose"),
     5: ("baselines", "sim", "track"),
     6: ("methods", "datasets"),
     7: ("database",),
@@ -32,13 +34,19 @@ LAYERS: dict[int, tuple[str, ...]] = {
     12: ("run_folder",),
     13: ("evaluation",),
     14: ("viz",),
-    15: ("cli",),
+    15: ("cli", "api"),
     16: ("__main__",),
 }
 """Layer of every top-level module or package of ``interkey`` (``"interkey"``: the package's own
 ``__init__``). A module may import modules of its own top-level package and of lower layers only."""
 
 LAYER_OF = {unit: layer for layer, units in LAYERS.items() for unit in units}
+
+LAZY_REEXPORT = ("interkey", "interkey.api")
+"""The one import up the layers: the package's ``__init__`` (layer 0, which every module may
+import for ``__version__``) re-exports the names of the Python API (layer 15) on first use,
+PEP 562, never when it is itself imported. It is left out of the graph that the layer and cycle
+checks read; :func:`test_the_package_reexports_the_api_lazily` checks that it stays lazy."""
 
 
 def module_name(path: Path) -> str:
@@ -77,7 +85,9 @@ def imports_of(name: str, path: Path, modules: set[str]) -> set[str]:
 
 def import_graph() -> dict[str, set[str]]:
     modules = all_modules()
-    return {name: imports_of(name, path, set(modules)) for name, path in modules.items()}
+    graph = {name: imports_of(name, path, set(modules)) for name, path in modules.items()}
+    graph[LAZY_REEXPORT[0]].discard(LAZY_REEXPORT[1])
+    return graph
 
 
 def unit(module: str) -> str:
@@ -180,6 +190,50 @@ def test_the_checks_catch_an_arrow_back_up(graph):
     bad["interkey.describe.pattern"].add("interkey.baselines.scan_context")
     assert find_cycle(package_graph(bad)) is not None
     assert find_cycle(bad) is not None  # scan_context imports describe.pattern
+    bad = {k: set(v) for k, v in graph.items()}
+    bad["interkey.pipeline"].add("interkey.api")  # a stage using the facade
+    assert "interkey.pipeline (layer 10) -> interkey.api (layer 15)" in layer_violations(bad)
+    bad = {k: set(v) for k, v in graph.items()}
+    bad["interkey.cli.run_cmds"].add("interkey.api")  # the two front doors stay apart
+    assert "interkey.cli.run_cmds (layer 15) -> interkey.api (layer 15)" in layer_violations(bad)
+
+
+def test_the_package_reexports_the_api_lazily(graph):
+    """The arrow up of :data:`LAZY_REEXPORT` is there, only inside functions of ``__init__`` or
+    for type checkers (never run when the package is imported), and no other module imports the
+    API; ``import interkey`` loads no other module of the package and no library."""
+    init = SRC / "__init__.py"
+    assert LAZY_REEXPORT[1] in imports_of("interkey", init, set(all_modules()))
+
+    def run_at_import(body: list[ast.stmt]) -> list[ast.stmt]:
+        out: list[ast.stmt] = []
+        for node in body:
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue  # runs when called
+            if isinstance(node, ast.ClassDef):
+                out.extend(run_at_import(node.body))
+                continue
+            if (
+                isinstance(node, ast.If)
+                and isinstance(node.test, ast.Name)
+                and node.test.id == "TYPE_CHECKING"
+            ):
+                out.extend(run_at_import(node.orelse))
+                continue
+            out.append(node)
+        return out
+
+    module_level = run_at_import(ast.parse(init.read_text(encoding="utf-8")).body)
+    imports = [
+        n for stmt in module_level for n in ast.walk(stmt) if isinstance(n, ast.Import | ast.ImportFrom)
+    ]
+    assert [ast.unparse(n) for n in imports] == []
+    assert [a for a, targets in graph.items() if LAZY_REEXPORT[1] in targets] == []
+    code = (
+        "import sys, interkey; print(sorted(m for m in sys.modules if m.startswith(('interkey.', 'numpy'))))"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "[]"
 
 
 def test_import_resolution_on_known_modules(graph):

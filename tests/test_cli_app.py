@@ -3,12 +3,14 @@ options every command shares."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from clihelp import run_cli_capture
+from clihelp import command_paths, run_cli_capture
 from interkey import __version__
 from interkey.cli import app, summary
 
@@ -37,6 +39,7 @@ def test_help_has_one_line_per_command(capsys: pytest.CaptureFixture[str]) -> No
         "Localize a sequence on DB."
     )
     assert summary("Uses eq. 8 and Fig. 2.\n\nMore.") == "Uses eq. 8 and Fig. 2."
+    assert summary("Print it as `key: value` lines: more.") == "Print it as `key: value` lines."
     code, out, _ = run_cli_capture(["--help"], capsys)
     assert code == 0
     for info in app.registered_commands:
@@ -91,3 +94,44 @@ def test_interrupt_in_the_command_lines_set_up_is_one_line(
         entry.main()
     assert exit_info.value.code == 130
     assert capsys.readouterr().err == "interrupted\n"
+
+
+@pytest.mark.parametrize("columns", [80, 120])
+def test_help_wraps_at_words_and_shows_no_type_beside_a_flag(
+    columns: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every command's --help at two widths: the lines of its description are filled word by
+    word (a docstring's own line breaks would end lines mid-sentence), and a flag (--help,
+    --quiet, --verbose, --version) shows no type such as ``<bool>``: it takes no value."""
+    monkeypatch.setenv("COLUMNS", str(columns))
+    flag = re.compile(r"^│\s*(--help|--quiet|--verbose|--version)\b")
+    for words in command_paths():
+        code, out, _ = run_cli_capture([*words, "--help"], capsys)
+        assert code == 0, words
+        lines = out.splitlines()
+        assert "<bool>" not in out and any(flag.match(line) for line in lines), words
+        assert all("<" not in line for line in lines if flag.match(line)), words
+        # The description: from the usage line to the first panel, one space of padding each side.
+        start = next(i for i, line in enumerate(lines) if "Usage:" in line) + 1
+        end = next((i for i, line in enumerate(lines) if line.startswith("╭")), len(lines))
+        for line, following in zip(lines[start:end], lines[start + 1 : end], strict=False):
+            if line.strip() and following.split():
+                fits = len(line.strip()) + 1 + len(following.split()[0]) <= columns - 2
+                assert not fits, f"interkey {' '.join(words)} --help breaks early: {line.strip()!r}"
+
+
+def test_a_missing_odometry_file_is_named_as_the_command_lines_option(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The reader's messages name ``--odometry PATH`` and ``--odometry ground-truth``, the
+    command line's words, not the keyword ``odometry=PATH`` of the Python function."""
+    seq = tmp_path / "seq"
+    (seq / "velodyne").mkdir(parents=True)
+    (seq / "times.txt").write_text("0.0\n0.1\n")
+    base = ["localize", "--method", "osm-context", "--sequence", seq, "-o", tmp_path / "run"]
+    code, _, err = run_cli_capture(base, capsys)
+    assert code == 2
+    assert "pass --odometry PATH (KITTI or TUM format) or --odometry ground-truth to use" in err
+    code, _, err2 = run_cli_capture([*base, "--odometry", "ground-truth"], capsys)
+    assert code == 2 and "--odometry ground-truth asked for, but the sequence has no poses.txt" in err2
+    assert not re.search(r"\b[a-z_]+=(PATH|')", err + err2)

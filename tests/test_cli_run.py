@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.image import imread
 
 from clihelp import run_cli, run_cli_capture
 from interkey.config import Config
@@ -39,10 +40,16 @@ def drive(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="module")
-def localized(drive: dict[str, Path]) -> Path:
+def localize_stdout(drive: dict[str, Path]) -> str:
     run = drive["root"] / "run"
-    assert run_cli(["localize", "--db", drive["db"], "--sequence", drive["seq"], "--out", run]) == 0
-    return run
+    code, stdout = _run_stdout(["localize", "--db", drive["db"], "--sequence", drive["seq"], "--out", run])
+    assert code == 0
+    return stdout
+
+
+@pytest.fixture(scope="module")
+def localized(localize_stdout: str, drive: dict[str, Path]) -> Path:
+    return drive["root"] / "run"
 
 
 def test_localize_writes_the_run_folder(localized: Path, drive: dict[str, Path]) -> None:
@@ -140,6 +147,39 @@ def test_evo_ape_reproduces_the_rmse(evaluated: dict) -> None:
     assert f"evo_ape tum {report / 'evo' / 'ground_truth.tum'}" in evaluated["stdout"]
 
 
+def test_localize_evaluate_and_report_count_alike(localize_stdout: str, evaluated: dict) -> None:
+    """One run: `localize`, `evaluate`, run.json and the report's results.json and tables give the
+    same windows, detected windows and queries, in the same words (docs/evaluation.md)."""
+    import re
+
+    line = r"windows: (\d+), detected: (\d+), queries: (\d+)"
+    localize = re.search(line, localize_stdout)
+    evaluate = re.search(line, evaluated["stdout"])
+    assert localize and evaluate and localize.groups() == evaluate.groups()
+    windows, detected, queries = (int(v) for v in localize.groups())
+    assert windows >= detected >= queries >= 10
+    report = evaluated["report"]
+    results = json.loads((report / "results.json").read_text())
+    (seq_result,) = results["methods"]["interkey"]["sequences"].values()
+    run = json.loads((report.parent / "run" / "run.json").read_text())
+    for counts in (seq_result, run):
+        assert (counts["windows"], counts["detected"], counts["queries"]) == (windows, detected, queries)
+    row = re.search(rf"\| seq \| {windows} \| {detected} \| {queries} \|", (report / "tables.md").read_text())
+    assert row, "the report's table of windows"
+
+
+def test_frame_times_are_in_the_run_and_the_report(localized: Path, evaluated: dict) -> None:
+    from geocheck import kinds, read_rfc7946
+
+    def times(path: Path) -> dict[int, float]:
+        frames = kinds(read_rfc7946(path), "frame")
+        return {f["properties"]["frame"]: f["properties"]["time_s"] for f in frames}
+
+    run = times(localized / "trajectory.geojson")
+    assert run and all(isinstance(t, float) for t in run.values())
+    assert times(evaluated["report"] / "trajectory_seq_interkey.geojson") == run
+
+
 def test_run_and_report_maps_are_rfc7946_and_gpx(localized: Path, evaluated: dict) -> None:
     from geocheck import kinds, read_gpx, read_rfc7946
 
@@ -226,7 +266,7 @@ def test_mistakes_that_localize_nothing_are_warned_about(
     code = run_cli(["localize", "--db", drive["db"], "--sequence", drive["seq"], "-o", out, "-q",
                     "--prior", "49.5,8.4", "--odometry-frame", "lidar"])  # fmt: skip
     captured = capsys.readouterr()
-    assert code == 0 and captured.out.startswith("queries:")  # -q: no "run written" chatter
+    assert code == 0 and captured.out.startswith("windows:")  # -q: no "run written" chatter
     err = captured.err
     assert "warning: --prior 49.5,8.4 is" in err and "farther than --prior-radius 1000 m" in err
     assert "odometry.txt: read in the lidar frame" in err and "it looks right in the camera frame" in err
@@ -296,7 +336,7 @@ def test_query_of_three_keyframes_at_a_junction(drive: dict[str, Path], tmp_path
     assert code == 0, err
     lines = _key_lines(out)
     assert "odometry" not in lines  # the export has its own odometry.txt
-    assert lines["relaxed"] == "lidar.building_min_keyframes 3 -> 1 (for 3 frames)"
+    assert "relaxed" not in lines  # three frames keep the building filter's three (few_frames_config)
     assert lines["window"].startswith("frames 315, 322, 329 (centre 322")
     table = [line.split() for line in out.splitlines() if line.startswith("  ")]
     assert [int(row[0]) for row in table if row[0].isdigit()] == list(range(1, 11))
@@ -304,6 +344,8 @@ def test_query_of_three_keyframes_at_a_junction(drive: dict[str, Path], tmp_path
     assert float(lines["position_error_m"]) < 5.0
     assert lines["accepted"].startswith("yes")
     assert picture.stat().st_size > 10_000
+    # Both panels in one frame and scale (viz.site_pair): the 12 x 6.6 in figure at 100 dpi.
+    assert imread(picture).shape[:2] == (660, 1200)
 
 
 def test_query_refuses_frames_without_scans(drive: dict[str, Path], capsys) -> None:

@@ -14,8 +14,8 @@ from interkey.fileio import atomic_dir, atomic_write_text
 
 def _old_run(tmp_path: Path) -> Path:
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "run.json").write_text("{}")
+    with atomic_dir(out, marker="run.json") as tmp:  # an earlier output: its marker says so
+        (tmp / "run.json").write_text("{}")
     return out
 
 

@@ -15,9 +15,9 @@ import pytest
 from interkey.config import MatchConfig
 from interkey.geo import SE2
 from interkey.lidar.keyframes import Window
-from interkey.localize import georeference
 from interkey.matching.landmark_memory import Measured, measured, merged, remember
 from interkey.matching.match import Candidate, SiteMatch
+from interkey.pose import georeference
 from interkey.query import QuerySite, match_queries
 from interkey.types import Keypoint, Site
 

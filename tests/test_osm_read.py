@@ -13,7 +13,14 @@ import pytest
 
 from interkey.errors import InputFileError, MapError
 from interkey.geo import Projection
-from interkey.osm.read import default_buildings_path, geojson_node_ids, parse_hstore, read_map
+from interkey.osm.read import (
+    default_buildings_path,
+    geojson_node_ids,
+    is_building_record,
+    iter_map_records,
+    parse_hstore,
+    read_map,
+)
 from interkey.sim.town import write_town
 
 # ---------------------------------------------------------------------------------------------
@@ -223,6 +230,87 @@ def test_geojson_without_buildings_file_warns(tmp_path: Path, caplog: pytest.Log
         data = read_map(p)
     assert data.buildings == ()
     assert "no buildings" in caplog.text
+
+
+def test_osm_map_without_buildings_warns(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    ways = {k: v for k, v in PLUS_WAYS.items() if 100 <= k < 110}  # the roads only
+    p = tmp_path / "roads.osm"
+    p.write_text(osm_xml(PLUS_NODES, ways))
+    with caplog.at_level(logging.WARNING):
+        data = read_map(p)
+    assert data.buildings == () and data.roads.n_edges == 10
+    assert caplog.messages == [
+        f"{p}: the map has no buildings (no building=* ways or relations in it); "
+        "building imprints will be empty"
+    ]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING), pytest.raises(MapError, match=r"roads\.osm: .* are required$"):
+        read_map(p, require_buildings=True)  # localize --method osm-context
+    assert caplog.messages == []
+
+
+def _roads_and_points(points: list[dict], *, b_id: dict | None = None) -> dict:
+    """Two roads crossing at c = (8.4, 49.0) (A: w-c-e, B: s-c-n) and the given Point features."""
+    c, e, w, n, s = (8.4, 49.0), (8.401, 49.0), (8.399, 49.0), (8.4, 49.001), (8.4, 48.999)
+    b = _feature("LineString", [s, c, n], highway="residential", **(b_id or {"osm_id": "8"}))
+    return _collection([_feature("LineString", [w, c, e], osm_id="7", highway="residential"), b, *points])
+
+
+def test_geojson_points_give_their_node_ids_to_road_vertices(tmp_path: Path) -> None:
+    """Node ids from ``@id``, ``osm_id``, ``id`` and the Feature's ``id`` (``123`` or
+    ``"node/123"``); an id of another kind, or none, leaves the coordinate id."""
+    at_s = {**_feature("Point", [8.4, 48.999], highway="stop"), "id": "node/104"}
+    points = [
+        _feature("Point", [8.4, 49.0], **{"@id": "node/101", "highway": "traffic_signals"}),
+        _feature("Point", [8.401, 49.0], osm_id="102"),
+        _feature("Point", [8.4, 49.001], id=103),
+        at_s,
+        _feature("Point", [8.399, 49.0], id="way/999"),  # not a node: w keeps its coordinate id
+        _feature("Point", [8.41, 49.01], osm_id="105", amenity="bench"),  # on no road
+    ]
+    p = tmp_path / "ids_roads.geojson"
+    p.write_text(json.dumps(_roads_and_points(points, b_id={"id": "way/8"})))
+    g = read_map(p).roads
+    w_id = int(geojson_node_ids(np.array([[8.399, 49.0]]))[0])
+    assert g.node_ids.tolist() == sorted([w_id, 101, 102, 103, 104])
+    assert g.degree()[node_index(g, 101)] == 4
+    assert sorted(w.osm_id for w in g.ways) == [7, 8]  # B's way id from the Feature's "way/8"
+    assert all("id" not in w.tags and "@id" not in w.tags for w in g.ways)
+
+
+def test_geojson_node_id_conflicts(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """Two ids at one position: the smallest; one id at two positions: not used, a warning."""
+    points = [
+        _feature("Point", [8.4, 49.0], osm_id="60"),
+        _feature("Point", [8.4, 49.0], osm_id="50"),
+        _feature("Point", [8.401, 49.0], osm_id="70"),
+        _feature("Point", [8.399, 49.0], osm_id="70"),
+    ]
+    p = tmp_path / "dup_roads.geojson"
+    p.write_text(json.dumps(_roads_and_points(points)))
+    with caplog.at_level(logging.WARNING):
+        g = read_map(p).roads
+    assert 50 in g.node_ids and 60 not in g.node_ids and 70 not in g.node_ids
+    assert (g.node_ids < 0).sum() == 4
+    assert "node id 70 is given to Points at 2 positions" in caplog.text
+
+
+def test_kitti_geojson_maps_have_no_node_ids(shared_data: Path) -> None:
+    """The benchmark's maps: every feature's ``osm_id`` is a way's (LineStrings) or a polygon's,
+    and no feature is a Point, so every node keeps its coordinate id."""
+    for path in sorted((shared_data / "osm/osm_context_geojson").glob("*_roads.geojson")):
+        features = json.loads(path.read_text())["features"]
+        assert {f["geometry"]["type"] for f in features} == {"LineString"}, path.name
+        ids = read_map(path).roads.node_ids
+        assert (ids < 0).all(), path.name
+
+
+def test_streamed_building_count_is_read_maps(tmp_path: Path, shared_data: Path) -> None:
+    """What a tiled build counts from the records is what read_map assembles."""
+    for path, known in ((write_plus_map(tmp_path), 2),
+                        (shared_data / "osm/osm_context_geojson/kitti00_roads.geojson", 1134)):  # fmt: skip
+        n = sum(is_building_record(r) for r in iter_map_records(path))
+        assert n == len(read_map(path).buildings) == known
 
 
 def test_explicit_buildings_file_must_exist(tmp_path: Path) -> None:

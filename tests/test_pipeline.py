@@ -9,8 +9,8 @@ import numpy as np
 
 from interkey.geo import SE2
 from interkey.lidar.imprint import persistent_pixels
-from interkey.localize import Fix, consistent_fixes
 from interkey.matching.match import Candidate, distinctive
+from interkey.pose import Fix, consistent_fixes
 
 
 def _cand(rank: int, node: int, distance: int) -> Candidate:

@@ -116,3 +116,19 @@ def test_plot_curves(tmp_path):
     # No data at all is a valid (empty) figure, not a crash.
     empty = plots.plot_curves(tmp_path / "empty.png", recall_topn_by_method={}, pr_by_method={}, size_px=SIZE)
     assert _png_size(empty) == SIZE
+
+
+def test_plot_sequence_draws_the_buildings_on_the_matches_figure(tmp_path, monkeypatch):
+    # The matches figure gets the same roads and buildings as the localization figure.
+    seen: dict[str, dict] = {}
+    building = np.array([[20.0, 20.0], [80.0, 20.0], [80.0, 80.0], [20.0, 80.0]])
+    monkeypatch.setattr(plots, "map_background", lambda data, gt, margin: (SEGMENTS, [building]))
+    for name in ("plot_localization", "plot_matches", "plot_curves"):
+        monkeypatch.setattr(plots, name, lambda path, _n=name, **kw: seen.setdefault(_n, kw) and path)
+    ev = type("Ev", (), {})()
+    ev.gt_xy, ev.est_xy, ev.errors = GT, GT, np.zeros(len(GT))
+    ev.query_xy, ev.top1_xy, ev.top1_true = GT[:2], GT[:2], np.ones(2, bool)
+    ev.matches_intersections, ev.recall_topn, ev.pr = True, np.ones(10), None
+    plots.plot_sequence(tmp_path, "07", {"interkey": ev}, data=None, intersections_xy=GT[:2])
+    assert seen["plot_matches"]["buildings"] == [building]
+    assert seen["plot_localization"]["buildings"] == [building]

@@ -4,6 +4,7 @@ byte-identical repeats, atomic writes, bad trajectories."""
 from __future__ import annotations
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from interkey.config import SimConfig
 from interkey.datasets.kitti import KittiSequence
 from interkey.datasets.sim import SimulatedSequence, frame_seed
 from interkey.errors import InterkeyError
+from interkey.fileio import OWNER_KEY
 from interkey.formats.kitti import KITTI00_TR
 from interkey.geo import Projection
 from interkey.sim.export import write_kitti
@@ -84,11 +86,19 @@ def test_keyframes_only_writes_those_scans(seq, tmp_path):
 
 
 def digest(folder) -> dict[str, str]:
-    return {
-        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
+    """SHA-256 of every file; the marker without its ownership record (a random id per folder,
+    ``fileio.OWNER_KEY``), which says which folder it is, not what the simulator wrote."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if not p.is_file():
+            continue
+        data = p.read_bytes()
+        if p.name == "interkey_export.json":
+            marker = json.loads(data)
+            assert OWNER_KEY in marker  # the folder is ours by content
+            data = json.dumps({k: v for k, v in marker.items() if k != OWNER_KEY}, sort_keys=True).encode()
+        out[str(p.relative_to(folder))] = hashlib.sha256(data).hexdigest()
+    return out
 
 
 def test_same_seed_same_bytes(tmp_path):

@@ -11,7 +11,7 @@ import pytest
 
 from interkey.config import RegisterConfig
 from interkey.geo import SE2
-from interkey.localize import Fix, track
+from interkey.pose import Fix, track
 from interkey.track.filter import AlignmentState, correction_about, delta_between
 from interkey.track.register import LineSamples, MapGeometry, ScanPoints, register
 from interkey.track.tracker import Tracking, WindowScan, odometry_distance, track_registered
@@ -243,7 +243,7 @@ def test_landmarks_group_the_views_of_one_intersection() -> None:
 
 def test_sequence_rejects_an_agreeing_false_fix_of_a_repeated_block_and_accepts_the_true_one() -> None:
     from interkey.config import LocalizeConfig
-    from interkey.localize import consistent_fixes
+    from interkey.pose import consistent_fixes
     from interkey.track.tracker import odometry_distance
     from interkey.track.verify import verified_fixes
 

@@ -244,7 +244,7 @@ def write_run_files(
     )
     geojson.write_geojson(folder / "trajectory.geojson", fc)
     write_gpx(folder / "trajectory.gpx", trajectory_tracks(est), name=name)
-    matched = [r for r in result.queries if r.candidates and r.T_Lc_I is not None]
+    matched = [r for r in result.queries if r.matched]
     q_xy = np.full((len(matched), 2), np.nan)
     for i, r in enumerate(matched):
         if ok[r.centre]:
@@ -304,7 +304,7 @@ def write_evaluation_files(
         name=f"{ev.sequence} {ev.method}",
     )
     # The evaluation's queries are the run's queries that were matched, in order.
-    matched = [r for r in result.queries if r.candidates and r.T_Lc_I is not None]
+    matched = [r for r in result.queries if r.matched]
     props = [{**_match_properties(r), "true": bool(t)} for r, t in zip(matched, ev.top1_true, strict=True)]
     fc = matches_collection(
         _latlon(projection, ev.query_xy),

@@ -8,7 +8,7 @@ The work is split so that an evaluation can describe the same LiDAR sites with s
 2. :func:`~interkey.query.match_queries` -- describe each site and decide on its candidates
    (:class:`interkey.matching.match.Matcher`, which owns how a query is described);
 3. :func:`localize_frames` -- eq. 8 for accepted matches, odometry in between
-   (:mod:`interkey.localize`).
+   (:mod:`interkey.pose`).
 
 :func:`run` chains them. The per-window records (:class:`~interkey.query.QuerySite`,
 :class:`~interkey.query.QueryRecord`) are defined with the first two stages in
@@ -30,10 +30,10 @@ from .config import Config, LocalizeConfig, RegisterConfig
 from .database.ikdb import Database
 from .geo import SE2
 from .lidar.accumulate import KeyframeCache
-from .localize import Fix, consistent_fixes, track
 from .matching.match import Matcher
 from .matching.verify import verifier_for
 from .osm.read import read_map
+from .pose import Fix, consistent_fixes, track
 from .progress import ProgressFn
 from .query import QueryRecord, QuerySite, detect_queries, match_queries
 from .track.register import MapGeometry
@@ -73,7 +73,7 @@ def localize_frames(
     tracking: Tracking | None = None,
     junctions_xy: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame global poses from the accepted queries (eq. 8); see :func:`interkey.localize.track`,
+    """Per-frame global poses from the accepted queries (eq. 8); see :func:`interkey.pose.track`,
     or with ``tracking`` (:func:`tracking_for`) the fixes and every window's registration with the
     map fused (:func:`interkey.track.tracker.track_registered`). Which accepted matches become
     fixes is ``cfg.verification``'s check (``sequence`` judges each against the map's junctions
@@ -163,6 +163,7 @@ def map_geometry(data: MapData | None, db: Database, cfg: Config) -> MapGeometry
                 db.source or "(unnamed)",
             )
             return None
+        db.check_map(source)
         data = read_map(source, projection=db.projection)
     return MapGeometry.build(data, cfg.register)
 

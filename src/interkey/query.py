@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,10 +27,10 @@ from .lidar.accumulate import KeyframeCache, accumulate
 from .lidar.detect import window_site
 from .lidar.imprint import LidarImprints
 from .lidar.keyframes import Window, sequence_keyframes, windows
-from .localize import georeference
 from .matching.landmark_memory import remember
 from .matching.match import Candidate, Matcher, SiteMatch
 from .matching.verify import GeometricVerifier
+from .pose import georeference
 from .progress import ProgressFn
 from .track.register import ScanPoints
 from .types import ScanSequence, Site
@@ -84,6 +84,41 @@ class QueryRecord:
     accepted: bool = False
     T_G_Lc: SE2 | None = None
     reason: str | None = None
+
+    @property
+    def matched(self) -> bool:
+        """The window is a query: its detected site was described and candidates were retrieved
+        (what Recall@TopN counts, :class:`WindowCounts`)."""
+        return bool(self.candidates) and self.T_Lc_I is not None
+
+
+@dataclass(frozen=True)
+class WindowCounts:
+    """The three counts of a run's records, one meaning per word (``docs/evaluation.md``):
+
+    * ``windows`` -- keyframe windows processed (one :class:`QueryRecord` each);
+    * ``detected`` -- windows in which a junction was detected (``detected`` is set);
+    * ``queries`` -- detected windows that were matched (:attr:`QueryRecord.matched`): the
+      records Recall@TopN counts.
+
+    ``str()`` is the line that ``localize``, ``evaluate`` and ``demo`` print."""
+
+    windows: int
+    detected: int
+    queries: int
+
+    @classmethod
+    def of(cls, records: Iterable[QueryRecord]) -> WindowCounts:
+        """The counts of ``records`` (a run's, every window in order)."""
+        rs = list(records)
+        return cls(
+            windows=len(rs),
+            detected=sum(r.detected is not None for r in rs),
+            queries=sum(r.matched for r in rs),
+        )
+
+    def __str__(self) -> str:
+        return f"windows: {self.windows}, detected: {self.detected}, queries: {self.queries}"
 
 
 def window_points(imprints: LidarImprints, cfg: Config) -> ScanPoints:
@@ -225,20 +260,21 @@ def frames_window(frames: Sequence[int]) -> Window:
 
 
 def few_frames_config(cfg: Config, n_frames: int) -> tuple[Config, list[tuple[str, object, object]]]:
-    """``cfg`` relaxed for one window of ``n_frames`` frames instead of ``keyframes.window``
-    keyframes, and the list of ``(key, old, new)`` it changed.
+    """``cfg`` for one window of ``n_frames`` frames instead of ``keyframes.window`` keyframes,
+    and the list of ``(key, old, new)`` it changed.
 
-    The building persistence filter asks for ``lidar.building_min_keyframes`` of K keyframes;
-    with fewer frames it asks for the same share of them, rounded, at least 1 (3 of 21 -> 1 of
-    3): a pixel that three nearly identical scans agree on is no more trustworthy than one that
-    one of them shows."""
-    k = cfg.keyframes.window
+    The building persistence filter (``lidar.building_min_keyframes`` = k: a building pixel must
+    be seen in k frames) is kept as it is, capped at the number of frames: with one or two frames
+    it asks for one or two. An earlier rule asked for the same *share* of the frames (3 of 21 ->
+    1 of 3); on the real KITTI windows and on the simulator at the same poses it made every
+    method's true intersection farther (``docs/real_windows.md``, "The few-frames mode"), so
+    nearly identical scans are no reason to trust a pixel only one of them shows."""
     min_kf = cfg.lidar.building_min_keyframes
-    relaxed = max(1, min(min_kf, round(min_kf * n_frames / k))) if n_frames < k else min_kf
-    if relaxed == min_kf:
+    kept = max(1, min(min_kf, n_frames))
+    if kept == min_kf:
         return cfg, []
-    out = cfg.replace(lidar=dataclasses.replace(cfg.lidar, building_min_keyframes=relaxed))
-    return out, [("lidar.building_min_keyframes", min_kf, relaxed)]
+    out = cfg.replace(lidar=dataclasses.replace(cfg.lidar, building_min_keyframes=kept))
+    return out, [("lidar.building_min_keyframes", min_kf, kept)]
 
 
 @dataclass(frozen=True)

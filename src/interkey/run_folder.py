@@ -6,8 +6,9 @@ A run folder holds::
     poses.txt        per frame the vehicle pose in G as a KITTI 3 x 4 pose line
                      (:mod:`interkey.formats.kitti`), 12 ``nan`` where there is no estimate
     trajectory.csv   frame, time, x, y, lat, lon, yaw_deg, query, node_id (empty cells: no estimate)
-    queries.jsonl    one JSON object per query (:func:`record_to_json`)
-    run.json         sequence, frame and query counts, method, projection, database path (a
+    queries.jsonl    one JSON object per keyframe window (:func:`record_to_json`)
+    run.json         sequence, frame count, window counts (windows, detected, queries:
+                     :class:`~interkey.query.WindowCounts`), method, projection, database path (a
                      localization baseline without a database: the map path instead)
 
 :func:`write_run` and :func:`read_run` are each other's inverse; a new output file of a run is
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,7 @@ from .geo import SE2, Projection
 from .matching.match import Candidate
 from .methods import LOCALIZERS
 from .pipeline import RunResult
-from .query import QueryRecord
+from .query import QueryRecord, WindowCounts
 from .types import ScanSequence
 
 RUN_MARKER = "run.json"
@@ -80,7 +81,7 @@ def write_run(
             "sequence": seq.name,
             "frames": len(seq),
             "method": result.method,
-            "queries": len(result.queries),
+            **asdict(WindowCounts.of(result.queries)),
             "accepted": int(sum(r.accepted for r in result.queries)),
             "localized_frames": int(np.isfinite(result.poses[:, 0]).sum()),
             "non_finite_points_dropped": int(result.non_finite_points),

@@ -57,8 +57,8 @@ from ..config import Config, OsmContextConfig, RoadsConfig
 from ..errors import MapError
 from ..geo import SE2
 from ..lidar.keyframes import sequence_keyframes
-from ..localize import Fix, track
 from ..osm.graph import keeps
+from ..pose import Fix, track
 from ..progress import ProgressFn
 from ..types import MapData, RoadGraph, Scan, ScanSequence
 
@@ -468,7 +468,7 @@ def localize_sequence(
 ) -> OsmContextRun:
     """Localize every keyframe of ``seq`` on its own, by its scan alone, as OSM Context localizes
     every frame; between keyframes the pose is carried by odometry from the latest keyframe's
-    estimate (:func:`interkey.localize.track`), so each frame's estimate rests on one scan and at
+    estimate (:func:`interkey.pose.track`), so each frame's estimate rests on one scan and at
     most ``cfg.keyframes.distance_m`` of odometry.
 
     Reads ``cfg.keyframes`` (the keyframes every method takes: :func:`sequence_keyframes`),

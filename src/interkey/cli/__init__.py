@@ -2,8 +2,10 @@
 line on stderr and exit code 2; the commands live in one module per group.
 
 What every command gets without declaring it (added here to the commands registered on ``app``,
-so that a new command has it too): ``-q/--quiet`` and ``-v/--verbose`` (:mod:`.app`), and a
-one-line summary of its docstring in the command list. The root has ``--version``.
+so that a new command has it too): ``-q/--quiet`` and ``-v/--verbose`` (:mod:`.app`), a one-line
+summary of its docstring in the command list, its docstring's paragraphs reflowed (typer keeps a
+docstring's line breaks, which then break lines mid-sentence at any other width), and no type
+shown beside its flags (:class:`.app.Command`). The root has ``--version``.
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ from typing import Any
 
 import typer
 from rich.text import Text
+from typer.core import TyperCommand
+from typer.models import DefaultPlaceholder
 
 from ..errors import InterkeyError, Terminated, clip
-from .app import QuietOption, VerboseOption, app, console, err_console, set_verbosity
+from .app import Command, Group, QuietOption, VerboseOption, app, console, err_console, set_verbosity
 
 # Command groups register themselves on `app` when imported.
 _COMMAND_MODULES = (
@@ -99,10 +103,17 @@ _SUMMARY_END = re.compile(r"(?<!\d)\.\s(?!\d)|:\s|;\s")
 
 def summary(help_text: str) -> str:
     """The one-line summary of a command's docstring for the command list: its first paragraph
-    on one line, up to its first sentence end, colon or semicolon."""
+    on one line, up to its first sentence end, colon or semicolon outside a `code` span."""
     first = " ".join(inspect.cleandoc(help_text).split("\n\n")[0].split())
-    cut = _SUMMARY_END.search(first)
+    ends = _SUMMARY_END.finditer(first)
+    cut = next((m for m in ends if first.count("`", 0, m.start()) % 2 == 0), None)
     return first[: cut.start()].rstrip(".") + "." if cut else first
+
+
+def reflowed(help_text: str) -> str:
+    """A command's docstring with each paragraph on one line (paragraphs stay apart), for the
+    help to wrap at the terminal's width."""
+    return "\n\n".join(" ".join(p.split()) for p in inspect.cleandoc(help_text).split("\n\n"))
 
 
 def _with_shared_options(callback: Callable[..., Any]) -> Callable[..., Any]:
@@ -128,12 +139,19 @@ def _with_shared_options(callback: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _prepare(group: typer.Typer) -> None:
-    """Shared options and summaries on every command of ``group``, recursively."""
+    """Shared options, summaries, reflowed help and the command classes on every command of
+    ``group``, recursively (a command or group that declares its own class keeps it)."""
+    if isinstance(group.info.cls, DefaultPlaceholder):
+        group.info.cls = Group
     for info in group.registered_commands:
         if info.callback is not None:
-            if info.short_help is None and (info.help or info.callback.__doc__):
-                info.short_help = summary(info.help or info.callback.__doc__ or "")
+            if info.help or info.callback.__doc__:
+                info.help = reflowed(info.help or info.callback.__doc__ or "")
+                if info.short_help is None:
+                    info.short_help = summary(info.help)
             info.callback = _with_shared_options(info.callback)
+        if info.cls is TyperCommand:  # typer's default
+            info.cls = Command
     for sub in group.registered_groups:
         if sub.typer_instance is not None:
             _prepare(sub.typer_instance)

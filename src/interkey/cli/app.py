@@ -25,11 +25,37 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .. import __version__
 from .. import config as cfgmod
 from ..config import Config
 from ..progress import ProgressFn
+
+
+def _without_value_types(params: list[Any]) -> list[Any]:
+    """``params`` with no type shown beside an option that takes no value: typer's rich help
+    writes one beside every option (``<bool>`` beside ``--quiet`` and ``--help``, ``<int>``
+    beside the count ``-v``), which reads as if the flag wanted an argument."""
+    for param in params:
+        if isinstance(param, TyperOption) and (param.is_flag or param.count) and param.metavar is None:
+            param.metavar = ""
+    return params
+
+
+class Command(TyperCommand):
+    """The class of every command (:func:`interkey.cli._prepare` sets it): flags without a type."""
+
+    def get_params(self, ctx: typer.Context) -> list[Any]:
+        return _without_value_types(super().get_params(ctx))
+
+
+class Group(TyperGroup):
+    """The class of every command group, the root included: flags without a type."""
+
+    def get_params(self, ctx: typer.Context) -> list[Any]:
+        return _without_value_types(super().get_params(ctx))
+
 
 app = typer.Typer(
     name="interkey",
@@ -104,6 +130,14 @@ ConfigOption = typer.Option(
 )
 
 
+ForceOption = typer.Option(
+    False,
+    "--force",
+    help="Replace an earlier output folder of this command even when it holds files interkey did not "
+    "write (they are deleted with it).",
+)
+
+
 def out_option(help: str, *, default: Path | None = None) -> Any:
     """The ``-o/--out`` option of a command that writes (required when ``default`` is None)."""
     if default is None:
@@ -148,7 +182,8 @@ def progress_bar(description: str, *, enabled: bool = True) -> Iterator[Progress
 
 MapArgument = typer.Argument(
     ...,
-    help="OSM map: .osm, .osm.bz2, .osm.pbf, or a GeoJSON roads file (buildings: --buildings).",
+    help="OSM map: .osm, .osm.bz2, .osm.pbf, Overpass JSON (.json), or a GeoJSON roads file "
+    "(buildings: --buildings).",
     show_default=False,
 )
 BuildingsOption = typer.Option(

@@ -47,12 +47,12 @@ def calibrate_thresholds(
     precision is not significantly below that (the Wilson upper bound at --z reaches it)."""
     from ..evaluation.calibration import CONFIDENCE_Z, Top1, calibrate, calibration_drive, top1_of
     from ..evaluation.parallel import map_jobs
-    from ..fileio import check_not_input
+    from ..fileio import check_output_file
     from ..methods import METHODS
     from .eval_cmds import worker_count
 
     if out is not None:
-        check_not_input(out, config)  # the YAML written would replace the config it was run with
+        check_output_file(out, config)  # the YAML written would replace the config it was run with
     cfg = load_config(config)
     z = CONFIDENCE_Z if z is None else z
     seeds = list(range(seed, seed + drives))

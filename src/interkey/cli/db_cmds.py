@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from ..errors import InterkeyError
-from ..fileio import check_not_input
+from ..fileio import check_output_file, file_starts_with
 from .app import BuildingsOption, ConfigOption, MapArgument, app, load_config, out_option, progress_bar
 from .map_cmds import RoadsOption, load_map, with_road_preset
 
@@ -44,20 +44,30 @@ def build_db(
         help="Folder for the map's tiles while building (default: beside --out).",
         show_default=False,
     ),
+    require_buildings: bool = typer.Option(
+        False,
+        "--require-buildings",
+        help="Refuse a map without buildings (exit 2, nothing written) instead of warning.",
+    ),
     config: Path | None = ConfigOption,
 ) -> None:
     """Describe every intersection of a map, tile by tile, and write the descriptor database (one
-    file, memory-mapped when opened). The same map gives the same bytes with any --workers."""
+    file, memory-mapped when opened). The same map gives the same bytes with any --workers.
+
+    A map without buildings is built with a warning (its building imprints are empty), or refused
+    with --require-buildings."""
     from ..database.build import build_tiled
     from ..methods import get_method
 
     cfg = with_road_preset(load_config(config), roads)
     get_method(method, cfg)  # an unknown method fails before the map is read
-    check_not_input(out, map_path, buildings, config)
+    db_kind = "an interkey database"
+    check_output_file(out, map_path, buildings, config, kind=db_kind, accept=_is_database)
     with progress_bar("splitting the map (records)") as split, progress_bar("describing tiles") as tiles:
         db, report = build_tiled(
             map_path, cfg, method=method, buildings=buildings, workers=workers, scheduler=scheduler,
             work_dir=work_dir or out.resolve().parent, progress=tiles, split_progress=split,
+            require_buildings=require_buildings,
         )  # fmt: skip
     db.save(out)
     typer.echo(f"wrote {out}")
@@ -92,10 +102,38 @@ def db_export(
     from ..exports import keypoints_collection
     from ..formats.geojson import write_geojson
 
+    check_output_file(geojson, db_path, kind="a GeoJSON file", accept=is_geojson_file)
     db = load_database(db_path)
     write_geojson(geojson, keypoints_collection(db, name=f"{db_path.name} ({db.method})"))
     missing = int((db.site_keypoints == 0).sum())
     typer.echo(f"wrote {geojson}: {len(db)} keypoints, {missing} intersections without one")
+
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_database(path: Path) -> bool:
+    """Whether ``path`` is an interkey database (schema 2's magic, or schema 1's ``.npz``: a zip
+    holding the database's members), the only file ``build-db -o`` replaces."""
+    import zipfile
+
+    from ..formats.arrays import is_array_file
+
+    if is_array_file(path):
+        return True
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+    except (OSError, zipfile.BadZipFile, ValueError):
+        return False
+    return "meta.npy" in names or "descriptors.npy" in names
+
+
+def is_geojson_file(path: Path) -> bool:
+    """Whether ``path`` starts like a GeoJSON FeatureCollection (a file ``--geojson`` replaces)."""
+    with open(path, "rb") as fh:
+        head = fh.read(4096).decode("utf-8", "replace")
+    return head.lstrip().startswith("{") and '"FeatureCollection"' in head
 
 
 def _echo_info(info: dict[str, str]) -> None:
@@ -132,7 +170,8 @@ def describe_cmd(
     cfg = with_road_preset(load_config(config), roads)
     if policy not in POLICIES:
         raise InterkeyError(f"--policy: unknown symmetric policy {policy!r} (known: {', '.join(POLICIES)})")
-    check_not_input(out, map_path, buildings, config)
+    png = file_starts_with(PNG_MAGIC)
+    check_output_file(out, map_path, buildings, config, kind="a PNG image", accept=png)
     data = load_map(map_path, buildings)
     (site,) = map_sites(data, cfg, node_ids=[node])
     mit = mitigate_site(site, cfg.describe)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shlex
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -12,7 +13,16 @@ import typer
 
 from ..errors import InterkeyError
 from ..evaluation.published import SEQUENCES
-from .app import ConfigOption, app, console, err_console, load_config, out_option, progress_bar
+from .app import (
+    ConfigOption,
+    ForceOption,
+    app,
+    console,
+    err_console,
+    load_config,
+    out_option,
+    progress_bar,
+)
 from .run_cmds import (
     CloudTopicOption,
     FormatOption,
@@ -86,6 +96,9 @@ def _report(
             intersections_xy=bundles[s].intersections_xy,
             projection=bundles[s].projection,
         )
+    from ..viz.html_report import write_html_report
+
+    write_html_report(out, runs, bundles, title=label)  # index.html, embedding the tables and figures
     return summary
 
 
@@ -120,6 +133,7 @@ def evaluate(
         None, "--db", help="The run's database (default: the one run.json names)."
     ),
     config: Path | None = ConfigOption,
+    force: bool = ForceOption,
 ) -> None:
     """Judge one localization run against the sequence's ground truth.
 
@@ -137,7 +151,8 @@ def evaluate(
     from ..run_folder import read_run
 
     # OUT is claimed before the work and filled as a temporary sibling that replaces it at the end.
-    with atomic_dir(out, marker=bm.REPORT_MARKER) as tmp:
+    inputs = (run_dir, sequence, labels, georef, db, config)
+    with atomic_dir(out, marker=bm.REPORT_MARKER, inputs=inputs, force=force) as tmp:
         saved = read_run(run_dir, db=db)
         cfg = load_config(config if config is not None else run_dir / "config.yaml")
         seq = read_sequence(
@@ -169,6 +184,7 @@ def evaluate(
             method=saved.result.method,
             descriptor_bytes=nbytes,
             matches_intersections=saved.database is not None,
+            times=seq.times,
         )
         runs = {seq.name: {saved.result.method: bm.MethodRun(run=saved.result, evaluation=ev)}}
         # A user's run is not one of the paper's sequences: its own columns, no published rows.
@@ -177,6 +193,8 @@ def evaluate(
         evo = write_evo_files(tmp / "evo", seq.times, saved.result.poses, gt)
     ground_truth, estimate = (out / p.relative_to(tmp) for p in evo)
     _print_tables(summary, label, published=False)
+    if ev.matches_intersections:  # the words and numbers of `interkey localize`
+        console.print(str(ev.counts), highlight=False)
     console.print(f"report written to {out}")
     rmse = ev.to_dict()["position_rmse_m"]
     console.print(
@@ -253,6 +271,7 @@ def benchmark(
         "out/real_windows).",
     ),
     config: Path | None = ConfigOption,
+    force: bool = ForceOption,
 ) -> None:
     """The KITTI-on-OSM benchmark of the paper's Tables III, IV and I.
 
@@ -265,13 +284,15 @@ def benchmark(
     from ..fileio import atomic_dir
 
     if real is not None:
-        _real_windows(real, data, real_map, windows, methods, seeds, out or Path("out/real_windows"), config)
+        rw_out = out or Path("out/real_windows")
+        _real_windows(real, data, real_map, windows, methods, seeds, rw_out, config, force=force)
         return
     if windows is not None or real_map is not None:
         raise InterkeyError("--windows and --map need --real DIR (the folders the windows are taken from)")
     out = out or Path("out/benchmark")
 
-    with atomic_dir(out, marker=bm.REPORT_MARKER) as tmp:  # refused before any work
+    inputs = (data, config)
+    with atomic_dir(out, marker=bm.REPORT_MARKER, inputs=inputs, force=force) as tmp:  # before any work
         cfg = load_config(config)
         names = [s.strip() for s in sequences.split(",") if s.strip()]
         wanted = _methods(methods)
@@ -336,6 +357,8 @@ def _real_windows(
     seeds: str | None,
     out: Path,
     config: Path | None,
+    *,
+    force: bool = False,
 ) -> None:
     """``interkey benchmark --real``: every window of real labelled scans under ``root``, every
     method, both modes, and the simulator at the same poses (``seeds``, default 0-5; none on
@@ -353,7 +376,7 @@ def _real_windows(
     seed_list = parse_seeds(seeds, 0) if seeds is not None else default_seeds
     wanted = _methods(methods)
     rw.check_windows(root, specs, benchmark_maps=map_path is None)
-    with atomic_dir(out, marker=REAL_MARKER) as tmp:
+    with atomic_dir(out, marker=REAL_MARKER, inputs=(root, data, map_path, config), force=force) as tmp:
         start = time.perf_counter()
         with progress_bar(f"{len(specs)} real windows, {len(seed_list)} seeds") as progress:
             result = rw.run_windows(
@@ -400,7 +423,9 @@ DEMO_MARKER = "interkey_demo.json"
 
 @app.command("demo")
 def demo(
-    out: Path = out_option("Folder for the town, database, run and report.", default=Path("out/demo")),
+    out: Path = out_option(
+        "Folder for the town, database, sequence, run and report.", default=Path("out/demo")
+    ),
     seed: int | None = typer.Option(
         None, "--seed", min=0, help="Seed of the town, the route and the simulation (default: sim.seed)."
     ),
@@ -408,24 +433,31 @@ def demo(
         3000.0, "--length", min=200.0, help="Length of the simulated drive, metres."
     ),
     config: Path | None = ConfigOption,
+    force: bool = ForceOption,
 ) -> None:
     """The main job on the embedded default town, start to end.
 
-    Generate the town, drive a route through it, simulate the LiDAR, build the databases,
-    localize, evaluate, and print the tables."""
+    Generate the town, drive a route through it, simulate the LiDAR (kept in OUT/sequence, a
+    KITTI folder with the keyframes' scans), build the databases, localize, evaluate, and print
+    a headline and the tables (in full: OUT/report/tables.md). OUT/run and OUT/sequence are
+    what `interkey evaluate` takes, OUT/report/evo what `evo_ape tum` takes; the last lines
+    print both commands."""
     from ..datasets.sim import SimulatedSequence
     from ..evaluation import accuracy as bm
+    from ..exports import write_evo_files
     from ..fileio import atomic_dir
+    from ..lidar.keyframes import select_keyframes
     from ..methods import METHODS
     from ..osm.read import read_map
     from ..run_folder import write_run
+    from ..sim.export import write_kitti
     from ..sim.town import write_town
 
     cfg = load_config(config)
     if seed is not None:
         cfg = cfg.replace(sim=dataclasses.replace(cfg.sim, seed=seed))
     seed = cfg.sim.seed
-    with atomic_dir(out, marker=DEMO_MARKER) as tmp:
+    with atomic_dir(out, marker=DEMO_MARKER, inputs=(config,), force=force) as tmp:
         start = time.perf_counter()
         town = write_town(tmp / "town.osm", seed=seed)
         data = read_map(town)
@@ -433,17 +465,56 @@ def demo(
             bundle = bm.prepare_map(data, cfg, METHODS, progress=progress)
         bundle.databases["interkey"].save(tmp / "town.db")
         seq = SimulatedSequence.random(data, length, cfg.sim)
-        with progress_bar("simulating and localizing") as progress:
+        # The keyframes' scans, as `interkey sim --keyframes-only` writes them: all that a run
+        # reads, each simulated once; the run below reads them back from there.
+        keyframes = select_keyframes(seq.odometry, cfg.keyframes)
+        with progress_bar("simulating the keyframes") as progress:
+            write_kitti(seq, tmp / "sequence", keyframes=keyframes, progress=progress)
+        seq = seq.with_saved_scans(tmp / "sequence")
+        with progress_bar("localizing") as progress:
             runs = bm.benchmark_sequence(seq, bundle, cfg, progress=progress)
+        run = runs["interkey"].run
         # run.json names the database where it will be once the folder is in place.
-        write_run(
-            tmp / "run", runs["interkey"].run, cfg, bundle.databases["interkey"], seq, db_path=out / "town.db"
-        )
+        write_run(tmp / "run", run, cfg, bundle.databases["interkey"], seq, db_path=out / "town.db")
         label = f"simulated drive, town seed {seed}"
         summary = _report(
             tmp / "report", {seq.name: runs}, {seq.name: bundle}, cfg,
             label=label, extra={"wall_s": round(time.perf_counter() - start, 1)},
         )  # fmt: skip
-    _print_tables(summary, label)
+        write_evo_files(
+            tmp / "report" / "evo", seq.times, run.poses, bm.ground_truth_in(seq, bundle.projection)
+        )
+    console.print(demo_headline(summary, seq.name), highlight=False, soft_wrap=True)
+    console.print()
+    console.print(
+        bm.render_tables(summary, fmt="text", label=label, narrow=True),
+        highlight=False,
+        soft_wrap=True,
+        markup=False,
+    )
+    report, recheck = out / "report", out / "recheck"
     console.print(f"demo finished in {bm.format_seconds(time.perf_counter() - start)}")
-    console.print(f"report with plots: {out / 'report'}")
+    console.print(f"report with plots: {report} (tables in full: {report / 'tables.md'})", soft_wrap=True)
+    console.print("re-check it from the files:")
+    for command in (
+        ["interkey", "evaluate", out / "run", "--sequence", out / "sequence", "-o", recheck],
+        ["evo_ape", "tum", recheck / "evo" / "ground_truth.tum", recheck / "evo" / "estimate.tum"],
+    ):
+        console.print("  " + shlex.join(str(c) for c in command), highlight=False, soft_wrap=True)
+
+
+def demo_headline(summary: dict, sequence: str, method: str = "interkey") -> str:
+    """The demo's first line (under 100 columns): ``method``'s Recall@5 m over the frames of
+    ``sequence`` (one of ``summary``'s, :func:`interkey.evaluation.accuracy.summarize`) and the
+    drive's length by its ground truth, beside the paper's frame-weighted average on real KITTI
+    (Table IV, :mod:`interkey.evaluation.published`)."""
+    from ..evaluation import metrics
+    from ..evaluation.published import TABLE_IV, display_name
+
+    recall = summary["methods"][method]["sequences"][sequence][metrics.recall_key(5.0)]
+    km = summary["data"][sequence]["distance_km"]
+    shown = "-" if recall is None else f"{100.0 * recall:.1f} %"
+    return (
+        f"{display_name(method)}: {shown} of frames within 5 m on a simulated {km:.1f} km drive; "
+        f"the paper: {TABLE_IV[method].average:.1f} % on real KITTI"
+    )

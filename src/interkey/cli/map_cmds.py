@@ -17,6 +17,7 @@ from ..errors import ConfigError
 from .app import (
     BuildingsOption,
     ConfigOption,
+    ForceOption,
     MapArgument,
     app,
     err_console,
@@ -131,6 +132,7 @@ def imprints(
     roads: str | None = RoadsOption,
     config: Path | None = ConfigOption,
     limit: int | None = typer.Option(None, "--limit", min=1, help="Imprint at most this many intersections."),
+    force: bool = ForceOption,
 ) -> None:
     """Write the road, building and combined imprints of a map's intersections as PNGs.
 
@@ -142,7 +144,8 @@ def imprints(
     from ..osm.imprint import MapImprinter
     from ..viz.imprint import combined_image, imprint_picture, write_png
 
-    with claim_output(out, marker=IMPRINTS_MARKER):  # refused before the map is read
+    inputs = (map_path, buildings, config)
+    with claim_output(out, marker=IMPRINTS_MARKER, inputs=inputs, force=force):  # before the map is read
         cfg = with_road_preset(load_config(config), roads)
         data = load_map(map_path, buildings)
         imprinter = MapImprinter(data, cfg)

@@ -76,7 +76,7 @@ def query(
 ) -> None:
     """Query one window made of the given frames and print every step.
 
-    Accumulates the frames as one window (settings relaxed for so few frames are printed),
+    Accumulates the frames as one window (a setting capped for so few frames is printed),
     detects the intersection, describes and matches it, and prints the detected point, the top
     candidates and the pose they imply; where the sequence has ground truth and a georeference,
     also `true_rank: R` (rank of the first true candidate, `none` if absent) and
@@ -84,7 +84,7 @@ def query(
     from ..database.ikdb import load_database
     from ..datasets.kitti import GROUND_TRUTH
     from ..datasets.readers import detect_format
-    from ..fileio import check_not_input
+    from ..fileio import check_output_file, file_starts_with
     from ..formats import kitti as kf
     from ..matching.match import Matcher
     from ..matching.verify import verifier_for
@@ -93,7 +93,8 @@ def query(
     from ..query import few_frames_config, frames_window, query_window
 
     if out is not None:
-        check_not_input(out, db, map_path, config)
+        png = file_starts_with(b"\x89PNG\r\n\x1a\n")
+        check_output_file(out, db, sequence, labels, georef, map_path, config, kind="a PNG image", accept=png)
     wanted = parse_frames(frames)
     database = load_database(db)
     if out is not None and database.method != "interkey":
@@ -226,34 +227,44 @@ def _print_truth(seq: object, database: Database, result: WindowQuery, cfg: obje
 
 
 def _draw(out: Path, result: WindowQuery, database: Database, map_path: Path | None) -> None:
-    """The LiDAR site beside its best map match, as the paper's Fig. 2 draws a description."""
+    """The LiDAR site beside its best map match, in one frame and scale (the map site turned by the
+    pose the match implies); without an implied pose, each in its own frame as the paper's Fig. 2."""
     from ..describe import mitigate_site
     from ..fileio import atomic_write_bytes
     from ..viz.descriptor import Panel, render_panels
+    from ..viz.site_pair import render_site_pair
 
     rec, match, qs = result.record, result.match, result.site
     assert match is not None and match.keypoint is not None and qs.site is not None
     describe_cfg = database.resolved_config().describe
-    # Which of the query's orientations (match.query_orientations) found the best candidate.
-    which = next((i for i, k in enumerate(match.keypoints, start=1) if k is match.keypoint), 1)
-    lidar = Panel(
-        qs.site,
-        mitigate_site(qs.site, describe_cfg),
-        match.keypoint,
-        f"LiDAR, frames {qs.window.frames[0]}-{qs.window.frames[-1]} (L_{rec.centre})",
-        max(1, len(match.keypoints)),
-        which,
-    )
     best = rec.candidates[0]
     site, kp, which, n_kp = _map_keypoint(database, best.index, map_path)
-    chosen = Panel(
-        site, mitigate_site(site, describe_cfg), kp, f"map node {best.node_id} (rank 1)", n_kp, which
-    )
-    png = render_panels(
-        [lidar, chosen],
-        describe_cfg,
-        suptitle=f"frames {', '.join(map(str, qs.window.frames))}: best match at {best.distance} bits",
-    )
+    frames = ", ".join(map(str, qs.window.frames))
+    span = f"{qs.window.frames[0]}-{qs.window.frames[-1]}"
+    if rec.T_G_Lc is not None:
+        # Both panels in the LiDAR site's frame and scale: the map site is turned into it by the
+        # pose the best candidate implies (eq. 8), so a right match overlays by eye.
+        png = render_site_pair(
+            qs.site, site, rec.T_G_Lc,
+            title=f"frames {frames}: best match map node {best.node_id} at {best.distance} bits, "
+            "both panels in the LiDAR site's frame",
+            lidar_title=f"LiDAR imprints, frames {span} (L_{rec.centre})",
+            map_title=f"OSM imprints of node {best.node_id} (rank 1), at the pose it implies",
+            query_xy=qs.site.position, radius_m=describe_cfg.outer_radius_m,
+        )  # fmt: skip
+    else:  # no pose implied: each site in its own frame, as the paper's Fig. 2
+        # Which of the query's orientations (match.query_orientations) found the best candidate.
+        mine = next((i for i, k in enumerate(match.keypoints, start=1) if k is match.keypoint), 1)
+        lidar = Panel(
+            qs.site, mitigate_site(qs.site, describe_cfg), match.keypoint,
+            f"LiDAR, frames {span} (L_{rec.centre})", max(1, len(match.keypoints)), mine,
+        )  # fmt: skip
+        chosen = Panel(
+            site, mitigate_site(site, describe_cfg), kp, f"map node {best.node_id} (rank 1)", n_kp, which
+        )
+        png = render_panels(
+            [lidar, chosen], describe_cfg, suptitle=f"frames {frames}: best match at {best.distance} bits"
+        )
     atomic_write_bytes(out, png)
 
 
@@ -268,6 +279,7 @@ def _map_keypoint(database: Database, index: int, map_path: Path | None) -> tupl
     path = Path(map_path if map_path is not None else database.source)
     if not path.is_file():
         raise InterkeyError(f"{path}: the database's map is not there; pass --map for the picture")
+    database.check_map(path)
     cfg = database.resolved_config()
     data = read_map(path, projection=database.projection)
     node = int(database.node_id[index])

@@ -15,6 +15,7 @@ from ..fileio import atomic_dir
 from .app import (
     BuildingsOption,
     ConfigOption,
+    ForceOption,
     MapArgument,
     app,
     console,
@@ -62,6 +63,7 @@ def realism_cmd(
     out: Path = out_option("Folder for realism.json, tables.md and config.yaml."),
     buildings: Path | None = BuildingsOption,
     config: Path | None = ConfigOption,
+    force: bool = ForceOption,
 ) -> None:
     """Compare the simulator with reality: real scans at the same poses (--scans), building
     profiles along a whole sequence (--profiles), class shares along its keyframes (--classes)."""
@@ -115,7 +117,8 @@ def realism_cmd(
             ]
             console.print(realism.table_classes(shares, content), soft_wrap=True)
             console.print(realism.table_iou(shares["iou"]), soft_wrap=True)
-    with atomic_dir(out, marker="realism.json") as tmp:
+    inputs = (map_path, scans, profiles, buildings, config)
+    with atomic_dir(out, marker="realism.json", inputs=inputs, force=force) as tmp:
         write_results_json(tmp / "realism.json", results)
         (tmp / "tables.md").write_text("\n".join(tables), encoding="utf-8")
         (tmp / "config.yaml").write_text(cfgmod.dump_yaml(cfg), encoding="utf-8")

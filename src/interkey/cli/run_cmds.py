@@ -17,7 +17,7 @@ import typer
 
 from ..datasets.readers import FORMATS, SequenceOptions, open_sequence
 from ..errors import InterkeyError
-from .app import ConfigOption, app, console, load_config, out_option, progress_bar
+from .app import ConfigOption, ForceOption, app, console, load_config, out_option, progress_bar
 
 if TYPE_CHECKING:
     from ..config import Config
@@ -136,6 +136,7 @@ def localize(
         None, "--map", help="OSM or GeoJSON map for --method osm-context (its buildings and roads)."
     ),
     config: Path | None = ConfigOption,
+    force: bool = ForceOption,
 ) -> None:
     """Localize a LiDAR sequence on the map of DB.
 
@@ -148,10 +149,12 @@ def localize(
     from ..fileio import claim_output
     from ..methods import LOCALIZERS, METHODS
     from ..pipeline import run
+    from ..query import WindowCounts
     from ..run_folder import RUN_MARKER, write_run
 
     # The run folder is claimed first: a second run to the same OUT fails now, not after its work.
-    with claim_output(out, marker=RUN_MARKER):
+    inputs = (db, sequence, labels, map_file, config)
+    with claim_output(out, marker=RUN_MARKER, inputs=inputs, force=force):
         cfg = load_config(config)
         if method is not None and method not in (*METHODS, *LOCALIZERS):
             raise InterkeyError(
@@ -193,16 +196,15 @@ def localize(
         write_run(out, result, cfg, database, seq, db_path=db)
     accepted = sum(r.accepted for r in result.queries)
     localized = int((result.source >= 0).sum())
+    counts = WindowCounts.of(result.queries)
     console.print(f"run written to {out}")
-    typer.echo(
-        f"queries: {len(result.queries)}  accepted: {accepted}  localized_frames: {localized}/{len(seq)}"
-    )
+    typer.echo(f"{counts}, accepted: {accepted}, localized_frames: {localized}/{len(seq)}")
     if localized == 0:
         frame = getattr(seq, "odometry_frame", None)
         log.warning(
-            "no frame was localized (%d queries, %d accepted): check that the map covers the drive, the "
+            "no frame was localized (%s, accepted: %d): check that the map covers the drive, the "
             "labels, and the odometry's convention (--odometry-frame%s)",
-            len(result.queries),
+            counts,
             accepted,
             f"; it was read in the {frame} frame" if frame else "",
         )
@@ -218,9 +220,7 @@ def _localize_osm_context(map_file: Path | None, seq: ScanSequence, out: Path, c
 
     if map_file is None:
         raise InterkeyError("--method osm-context needs --map (an OSM or GeoJSON file with buildings)")
-    data = read_map(map_file)
-    if not data.buildings:
-        raise InterkeyError(f"{map_file}: the map has no buildings for OSM Context to see")
+    data = read_map(map_file, require_buildings=True)  # OSM Context sees nothing but buildings
     osm_map = osm_context.build_map(data, cfg.osm_context)
     with progress_bar("OSM Context: keyframes") as progress:
         res = osm_context.localize_sequence(seq, osm_map, cfg, progress=progress)

@@ -13,6 +13,7 @@ from ..errors import InterkeyError
 from .app import (
     BuildingsOption,
     ConfigOption,
+    ForceOption,
     MapArgument,
     app,
     err_console,
@@ -73,6 +74,7 @@ def sim(
     ),
     buildings: Path | None = BuildingsOption,
     config: Path | None = ConfigOption,
+    force: bool = ForceOption,
 ) -> None:
     """Simulate a semantic LiDAR sequence on MAP and write it as a KITTI / SemanticKITTI folder.
 
@@ -87,7 +89,10 @@ def sim(
     cfg = load_config(config)
     if seed is not None:
         cfg = cfg.replace(sim=dataclasses.replace(cfg.sim, seed=seed))
-    with claim_output(out, marker=EXPORT_MARKER):  # before the world is built, not after
+    route_file = Path(route) if route not in ("random", "kitti") else None
+    inputs = (map_path, buildings, config, route_file, data if route == "kitti" else None)
+    # Claimed before the world is built, not after.
+    with claim_output(out, marker=EXPORT_MARKER, inputs=inputs, force=force):
         data_map = load_map(map_path, buildings)
         with err_console.status("building the world", spinner="dots"):
             seq = build_sequence(data_map, route, cfg.sim, length_m=length, sequence=sequence, data_dir=data)

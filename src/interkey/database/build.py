@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import tempfile
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -24,7 +25,7 @@ from ..config import Config
 from ..errors import DatabaseError, MapError
 from ..geo import Projection
 from ..methods import get_method
-from ..osm.read import iter_map_records
+from ..osm.read import is_building_record, iter_map_records, map_files, map_sha256, no_buildings_message
 from ..progress import ProgressFn
 from .ikdb import _SITE_ARRAYS, Database, database_from_tables
 from .tiles import Split, TileGrid, TileResult, describe_tile, split_records
@@ -61,32 +62,57 @@ def build_tiled(
     work_dir: str | Path | None = None,
     progress: ProgressFn | None = None,
     split_progress: ProgressFn | None = None,
+    require_buildings: bool = False,
 ) -> tuple[Database, BuildReport]:
     """Describe every intersection of the map at ``map_path`` tile by tile (module docstring).
 
     ``workers`` processes (1: this one, no Dask), or the cluster at ``scheduler``;
     ``cfg.database`` sets the tiling (``overlap_m`` null: 1.25 x the imprint's half size); the
     tiles are split into a temporary folder in ``work_dir`` (default: the system's).
-    ``progress(done, total)`` counts tiles, ``split_progress(done, 0)`` the records split."""
+    ``progress(done, total)`` counts tiles, ``split_progress(done, 0)`` the records split.
+
+    The database records the map's building count and the SHA-256 of its file(s)
+    (:func:`interkey.osm.read.map_sha256`). A map without buildings is built with the warning
+    of :func:`interkey.osm.read.no_buildings_message` (logged once the build succeeded), or with
+    ``require_buildings`` refused with a :class:`MapError` right after the split, before any tile
+    is described."""
     path = Path(map_path)
     source = str(path)
     get_method(method, cfg)
     half = cfg.image.size_m / 2.0
     overlap = 1.25 * half if cfg.database.overlap_m is None else cfg.database.overlap_m
     grid = TileGrid.from_metres(cfg.database.tile_m, overlap, image_half_m=half)
+    files = map_files(path, buildings=buildings)
+    buildings_file = files[1] if len(files) > 1 else None
+    n_buildings = 0
+
+    def counted(records: Iterable[Any]) -> Iterator[Any]:
+        nonlocal n_buildings
+        for rec in records:
+            n_buildings += is_building_record(rec)
+            yield rec
+
     with tempfile.TemporaryDirectory(prefix=".interkey-tiles-", dir=work_dir) as tmp:
         t0 = time.perf_counter()
-        records = iter_map_records(path, buildings=buildings)
+        records = counted(iter_map_records(path, buildings=buildings))
         split = split_records(records, grid, Path(tmp), progress=split_progress)
         split_seconds = time.perf_counter() - t0
         if split.roads == 0:
             raise MapError(f"{path}: the map has no roads (no highway ways)")
+        if n_buildings == 0 and require_buildings:
+            raise MapError(no_buildings_message(path, buildings_file, required=True))
+        sha256 = map_sha256(files)
         projection = split.projection(source)
         task = partial(describe_tile, grid=grid, projection=projection, cfg=cfg, method=method, source=source)
         keys = sorted(split.files)
         log.info("%s: %d tiles of %.4f deg, %d worker(s)", source, len(keys), grid.tile_deg, workers)
         results = _run(task, keys, split, workers=workers, scheduler=scheduler, progress=progress)
-    db = merge_tiles(results, cfg, grid=grid, projection=projection, source=source, method=method)
+    db = merge_tiles(
+        results, cfg, grid=grid, projection=projection, source=source, method=method,
+        map_buildings=n_buildings, map_sha256=sha256,
+    )  # fmt: skip
+    if n_buildings == 0:
+        log.warning("%s", no_buildings_message(path, buildings_file))
     peak: dict[int, float] = {}
     for r in results:
         peak[r.worker] = max(peak.get(r.worker, 0.0), r.peak_rss_mb)
@@ -140,10 +166,13 @@ def merge_tiles(
     projection: Projection,
     source: str,
     method: str,
+    map_buildings: int | None = None,
+    map_sha256: str | None = None,
 ) -> Database:
     """One database of the tiles' rows, in the one-process order: intersections by node id, the
-    keypoints of each in description order. A map none of whose tiles has an intersection is a
-    :class:`MapError`, as in the one-process build."""
+    keypoints of each in description order (``map_buildings``, ``map_sha256``: the map's, for the
+    metadata). A map none of whose tiles has an intersection is a :class:`MapError`, as in the
+    one-process build."""
     sites = {k: np.concatenate([r.sites[k] for r in results]) for k in _SITE_ARRAYS} if results else {}
     kps = (
         {k: np.concatenate([r.keypoints[k] for r in results]) for k in results[0].keypoints}
@@ -165,5 +194,6 @@ def merge_tiles(
     kps = {k: v[korder] for k, v in kps.items()}
     tiles = {"count": len(results), "tile_deg": grid.tile_deg, "overlap_m": grid.overlap_m}
     return database_from_tables(
-        sites, kps, cfg, projection=projection, source=source, method=method, tiles=tiles
-    )
+        sites, kps, cfg, projection=projection, source=source, method=method, tiles=tiles,
+        map_buildings=map_buildings, map_sha256=map_sha256,
+    )  # fmt: skip

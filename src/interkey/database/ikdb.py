@@ -18,10 +18,13 @@ float64, ``grid_cell_key`` (C,) int64, ``grid_cell_start`` (C + 1,) int64. The h
 ``format`` ("interkey-database"), ``schema_version`` (2), ``method``, ``descriptor_bytes``,
 ``source``, ``projection`` (:meth:`Projection.to_dict`), ``config`` (:func:`interkey.config.to_dict`
 of the resolved configuration), ``grid`` (``cell_m``, ``origin``, ``n_cols``), ``tiles`` (how a
-tiled build cut the map, or null) and ``interkey_version``. Opening maps the file: the descriptors
-are read from disk as a query touches them, never loaded whole. Every structural field and every
-checksum is checked on opening, and the search layout against the tables, so a corrupt,
-truncated or mutated file is a :class:`~interkey.errors.DatabaseError` naming it.
+tiled build cut the map, or null), ``map`` (``buildings``: the number of building polygons of the
+map, ``sha256``: the SHA-256 of its file(s) at build time; either may be null, and files written
+before interkey recorded them have no ``map``: both read as unknown) and ``interkey_version``.
+Opening maps the file: the descriptors are read from disk as a query touches them, never loaded
+whole. Every structural field and every checksum is checked on opening, and the search layout
+against the tables, so a corrupt, truncated or mutated file is a
+:class:`~interkey.errors.DatabaseError` naming it.
 
 Schema 1 (one ``.npz`` archive of the two tables and a ``meta`` member, interkey 0.1) is still
 read; its search layout is built in memory when the database is opened.
@@ -32,9 +35,10 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +52,7 @@ from ..formats.arrays import is_array_file, read_arrays, write_arrays
 from ..formats.npz import read_npz
 from ..geo import Projection
 from ..methods import METHODS, get_method
+from ..osm.read import map_files, map_sha256
 from ..progress import ProgressFn
 from ..types import MapData, Site
 from .search import DEFAULT_CELL_M, SearchIndex, grid_keys
@@ -92,7 +97,10 @@ class Database:
     ``site_branches`` (I,) int32, ``site_reason`` (I,) str ('' when described).
 
     ``tiles`` says how a tiled build cut the map (``count``, ``tile_deg``, ``overlap_m``; None for
-    a build in one piece); ``search`` is the search layout (:meth:`search_index`).
+    a build in one piece); ``map_buildings`` is the number of building polygons of the map and
+    ``map_sha256`` the SHA-256 (hex) of its file(s) at build time (None: not known, e.g. a file of
+    an older interkey, or a database built from map data in memory, which has no file hash);
+    ``search`` is the search layout (:meth:`search_index`).
     """
 
     method: str
@@ -112,6 +120,8 @@ class Database:
     source: str
     schema_version: int = SCHEMA_VERSION
     tiles: dict[str, Any] | None = None
+    map_buildings: int | None = None
+    map_sha256: str | None = None
     search: SearchIndex | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
@@ -141,12 +151,30 @@ class Database:
         reasons = [str(r) for r in self.site_reason if str(r)]
         return dict(Counter(reasons).most_common())
 
+    def check_map(self, path: str | Path, *, buildings: str | Path | None = None) -> None:
+        """Refuse the map ``path`` (with its ``buildings`` file, or its GeoJSON sibling) when this
+        database recorded the SHA-256 of the map it was built from and these files differ from it:
+        a map regenerated after the build, or another map given as ``--map``, would silently change
+        the verification and the pictures. A database without the hash (built in memory, or by an
+        older version) accepts any map."""
+        if self.map_sha256 is None:
+            return
+        files = map_files(path, buildings=buildings)
+        if map_sha256(files) != self.map_sha256:
+            raise DatabaseError(
+                f"{path}: not the map this database was built from (its SHA-256 differs from the one "
+                f"recorded at build time, sha256:{self.map_sha256[:12]}…); rebuild the database with "
+                "`interkey build-db` or give the map it was built from"
+            )
+
     def info(self) -> dict[str, str]:
         """Summary as ``key -> value`` strings (what ``interkey db info`` prints).
 
         ``symmetric_share`` is the share of described intersections judged symmetric (each gives
         one keypoint per branch); ``symmetric_keypoints`` counts their keypoints; ``no_keypoint``
-        is the number of intersections without a keypoint, with the counts by reason."""
+        is the number of intersections without a keypoint, with the counts by reason;
+        ``buildings`` and ``map_hash`` (``sha256:<hex>``) are the map's at build time, ``unknown``
+        where the file does not say; ``describe.<key>`` the describe settings it was built with."""
         n_sites = len(self.site_node_id)
         described = int(np.count_nonzero(self.site_keypoints > 0))
         sym_sites = len(np.unique(self.node_id[self.symmetric]))
@@ -159,6 +187,8 @@ class Database:
             "intersections": str(n_sites),
             "described": str(described),
             "keypoints": str(len(self)),
+            "buildings": "unknown" if self.map_buildings is None else str(self.map_buildings),
+            "map_hash": "unknown" if self.map_sha256 is None else f"sha256:{self.map_sha256}",
             "descriptor_bytes": str(self.nbytes),
             "symmetric_share": f"{sym_sites / described:.3f}" if described else "0.000",
             "symmetric_keypoints": str(int(np.count_nonzero(self.symmetric))),
@@ -167,6 +197,7 @@ class Database:
             "road_preset": str(self.config.get("roads", {}).get("preset", "")),
             "tiles": _tiles_text(self.tiles),
             "grid_cell_m": f"{self.search_index().cell_m:g}",
+            **{f"describe.{k}": _setting_text(v) for k, v in _section(self.config, "describe").items()},
         }
 
     # -----------------------------------------------------------------------------------------
@@ -185,6 +216,7 @@ class Database:
             "config": self.config,
             "grid": {"cell_m": index.cell_m, "origin": list(index.origin), "n_cols": index.n_cols},
             "tiles": self.tiles,
+            "map": {"buildings": self.map_buildings, "sha256": self.map_sha256},
             "interkey_version": __version__,
         }
         arrays = {name: np.asarray(getattr(self, name)) for name in (*_KEYPOINT_ARRAYS, *_SITE_ARRAYS)}
@@ -197,6 +229,23 @@ class Database:
             grid_cell_start=index.cell_start,
         )
         return write_arrays(path, meta, arrays)
+
+
+def _section(config: dict[str, Any], name: str) -> dict[str, Any]:
+    """One section of a stored configuration ({} where the file has none, or not an object)."""
+    section = config.get(name)
+    return section if isinstance(section, dict) else {}
+
+
+def _setting_text(value: Any) -> str:
+    """A configuration value as ``interkey config dump`` writes it (YAML scalars)."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
 
 
 def _tiles_text(tiles: dict[str, Any] | None) -> str:
@@ -360,14 +409,36 @@ def _assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], p: Path) -> D
         )
     if not isinstance(meta["config"], dict) or not isinstance(meta["projection"], dict):
         raise DatabaseError(f"{p}: corrupt database metadata (config or projection is not an object)")
+    map_buildings, map_sha256 = _map_meta(meta.get("map"))
     return Database(
         method=method,
         projection=Projection.from_dict(meta["projection"], source="its metadata"),
         config=dict(meta["config"]),
         source=str(meta["source"]),
         schema_version=int(meta["schema_version"]),
+        map_buildings=map_buildings,
+        map_sha256=map_sha256,
         **out,
     )
+
+
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+def _map_meta(entry: Any) -> tuple[int | None, str | None]:
+    """``(buildings, sha256)`` of the metadata's ``map`` entry; absent or null: unknown (the
+    caller turns the ``ValueError`` of a malformed entry into a corrupt-database error)."""
+    if entry is None:
+        return None, None
+    buildings = entry.get("buildings") if isinstance(entry, dict) else None
+    sha256 = entry.get("sha256") if isinstance(entry, dict) else None
+    if (
+        not isinstance(entry, dict)
+        or not (buildings is None or (type(buildings) is int and buildings >= 0))
+        or not (sha256 is None or (isinstance(sha256, str) and _SHA256.fullmatch(sha256)))
+    ):
+        raise ValueError(f"map metadata {brief(entry)} is not a building count and a SHA-256")
+    return buildings, sha256
 
 
 # ---------------------------------------------------------------------------------------------
@@ -379,19 +450,22 @@ def build_database(
     data: MapData, cfg: Config, *, method: str = "interkey", progress: ProgressFn | None = None
 ) -> Database:
     """Describe every intersection node of ``data`` (the drivable graph of ``cfg.roads``) with
-    ``method`` and collect the keypoints. ``progress(done, total)`` counts intersections."""
+    ``method`` and collect the keypoints. ``progress(done, total)`` counts intersections. The
+    database records the map's building count; map data in memory has no file hash
+    (``map_sha256`` None: `interkey build-db` records it)."""
     from ..osm.imprint import MapImprinter  # the map side is needed only to build
 
     imprinter = MapImprinter(data, cfg)
     log.info("%s: describing %d intersections with %s", data.source, len(imprinter.nodes), method)
     # The imprinter streams the sites (two M x M images each) and reports progress per site.
-    return build_database_from_sites(
+    db = build_database_from_sites(
         imprinter.sites(None, progress=progress),
         cfg,
         projection=data.projection,
         source=data.source,
         method=method,
     )
+    return replace(db, map_buildings=len(data.buildings))
 
 
 def build_database_from_sites(
@@ -470,8 +544,11 @@ def database_from_tables(
     source: str,
     method: str,
     tiles: dict[str, Any] | None = None,
+    map_buildings: int | None = None,
+    map_sha256: str | None = None,
 ) -> Database:
-    """The :class:`Database` of the two tables of :func:`describe_sites` (``latlon`` from ``xy``)."""
+    """The :class:`Database` of the two tables of :func:`describe_sites` (``latlon`` from ``xy``;
+    the other keywords as the fields of :class:`Database`)."""
     xy = kps["xy"]
     if len(xy):
         lat, lon = projection.inverse(xy)
@@ -480,5 +557,5 @@ def database_from_tables(
         latlon = np.zeros((0, 2))
     return Database(
         method=method, latlon=latlon, projection=projection, config=cfgmod.to_dict(cfg), source=source,
-        tiles=tiles, **kps, **sites,
+        tiles=tiles, map_buildings=map_buildings, map_sha256=map_sha256, **kps, **sites,
     )  # fmt: skip

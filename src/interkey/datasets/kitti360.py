@@ -174,7 +174,7 @@ class Kitti360Sequence(StoredPoses):
         if not label_path.is_file():
             raise SequenceError(
                 f"{label_path}: no labels for scan {bin_path.name} (KITTI-360 has none of its own: "
-                "pass a folder of SemanticKITTI-format .label files)"
+                "pass --labels DIR, a folder of SemanticKITTI-format .label files)"
             )
         labels = read_labels(label_path)
         if len(labels) != len(points):

@@ -98,15 +98,15 @@ def load_odometry(
     if isinstance(odometry, str) and odometry == GROUND_TRUTH:
         if ground_truth is None:
             raise SequenceError(
-                f"{owner}: odometry='ground-truth' asked for, but the sequence has no {ground_truth_file}"
+                f"{owner}: --odometry ground-truth asked for, but the sequence has no {ground_truth_file}"
             )
         return ground_truth.copy(), None
     path = Path(odometry) if odometry is not None else default
     if not path.is_file():
         if odometry is None:
             raise SequenceError(
-                f"{path}: no odometry file; pass odometry=PATH (KITTI or TUM format) or "
-                "odometry='ground-truth' to use the ground truth poses as odometry"
+                f"{path}: no odometry file; pass --odometry PATH (KITTI or TUM format) or "
+                "--odometry ground-truth to use the ground truth poses as odometry"
             )
         raise InputFileError(path, "odometry file not found")
     poses = read_pose_file(path)

@@ -265,7 +265,7 @@ def scan_from_fields(fields: Mapping[str, np.ndarray], *, label_field: str, sour
         raise InputFileError(
             source,
             f"no field {missing[0]!r} (fields: {', '.join(fields) or 'none'})"
-            + ("; name the label field" if missing[0] == label_field else ""),
+            + ("; name the label field with --label-field NAME" if missing[0] == label_field else ""),
         )
     xyz = np.column_stack([np.asarray(fields[a], dtype=np.float64).ravel() for a in "xyz"])
     # Beyond float32 (a Scan's dtype) a coordinate is as unusable as a NaN.

@@ -19,6 +19,7 @@ its real error, and the world adds the simulated offset on top).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from pathlib import Path
 
@@ -26,6 +27,7 @@ import numpy as np
 
 from ..config import SimConfig
 from ..errors import InterkeyError
+from ..formats import kitti as kf
 from ..geo import SE2, Georeference
 from ..osm.rasters import has_raster, raster_areas, raster_trees
 from ..sim.odometry import simulate_odometry
@@ -114,6 +116,7 @@ class SimulatedSequence:
         self._odometry.setflags(write=False)
         p = world.projection
         self._georef = Georeference(p.lat0, p.lon0, 0.0, "tmerc", np.eye(4))
+        self._saved: Path | None = None
 
     # -- convenience builders -------------------------------------------------------------------
 
@@ -154,6 +157,16 @@ class SimulatedSequence:
         poses, times = csv_route(Path(path), data.projection)
         return cls(data, poses, times, cfg, name=name or Path(path).stem)
 
+    def with_saved_scans(self, folder: str | Path) -> SimulatedSequence:
+        """This sequence, its :meth:`scan` read from ``folder`` where
+        :func:`interkey.sim.export.write_kitti` wrote it (a frame without a file there is
+        simulated): a scan is simulated once, not again for every later reader. The files hold
+        the simulated arrays exactly (float32 points, uint32 labels), so only the time differs;
+        :meth:`true_scan` is simulated as ever."""
+        out = copy.copy(self)
+        out._saved = Path(folder)
+        return out
+
     def map_positions(self) -> np.ndarray | None:
         """(N, 2) float64 metres in G: where the map holds each frame's true position (carried
         along the world's nearest drivable road onto the map's, see
@@ -189,7 +202,13 @@ class SimulatedSequence:
         return self._times
 
     def scan(self, k: int) -> Scan:
-        """Simulate frame k: labels after the segmentation-error model (what a pipeline sees)."""
+        """Simulate frame k: labels after the segmentation-error model (what a pipeline sees);
+        read back where :meth:`with_saved_scans` names its file."""
+        if self._saved is not None and 0 <= int(k) < len(self):
+            velodyne = self._saved / kf.VELODYNE_DIR / kf.scan_file(k)
+            if velodyne.is_file():
+                labels = kf.read_labels(self._saved / kf.LABELS_DIR / kf.label_file(k))
+                return Scan(points=kf.read_points(velodyne), labels=labels)
         return self._scan(k, label_errors=True)
 
     def true_scan(self, k: int) -> Scan:

@@ -132,6 +132,7 @@ class MapBundle:
         data = None
         if db.source and Path(db.source).is_file():
             try:
+                db.check_map(db.source)  # a map changed since the build is not drawn as its map
                 data = read_map(db.source, projection=db.projection)
             except InterkeyError as exc:
                 log.warning("cannot re-read the database's map for plots: %s", exc)
@@ -211,6 +212,7 @@ def evaluate_sites(
             method=name,
             descriptor_bytes=db.nbytes,
             extra=extra,
+            times=seq.times,
         )
         out[name] = MethodRun(run=run, evaluation=ev)
     return out
@@ -292,6 +294,7 @@ def evaluate_osm_context(
         descriptor_bytes=4 * cfg.osm_context.bins,
         extra=own,
         matches_intersections=False,
+        times=seq.times,
     )
     return MethodRun(run=run, evaluation=ev)
 
@@ -429,13 +432,30 @@ def method_label(method: str, entry: Mapping[str, Any]) -> str:
     return f"{name} (τ {int(entry['threshold'])}/{int(entry['descriptor_bits'])})"
 
 
+NARROW_LABEL = "this run"
+"""The "Source" of our rows in :func:`render_tables`'s narrow tables (a line above them says
+what ran)."""
+
+
 def render_tables(
-    summary: dict[str, object], *, fmt: report.Format = "markdown", label: str, published: bool = True
+    summary: dict[str, object],
+    *,
+    fmt: report.Format = "markdown",
+    label: str,
+    published: bool = True,
+    narrow: bool = False,
 ) -> str:
     """Tables III, IV and I of a summary, ours beside the published numbers (``published``), or
-    ours alone with only the sequences we ran (a user's own data); and Recall@TopN per sequence
-    beside its chance level. Our rows name each method's threshold; figures over several seeds
-    print as ``mean ± std``."""
+    ours alone with only the sequences we ran (a user's own data); the keyframe windows,
+    detections and queries of every sequence; and Recall@TopN per sequence beside its chance
+    level. Our rows name each method's threshold; figures over several seeds print as
+    ``mean ± std``.
+
+    ``narrow``: the same tables cut to fit 100 columns of a terminal (one seed, sequence names of
+    up to 20 characters): a first line ``this run: <label>``, our rows' "Source"
+    :data:`NARROW_LABEL`, Table III without its chance row (the per-sequence table has it),
+    Table IV with our sequences only (the paper's rows keep their average) and Table I without
+    the paper's rows. The full tables are the ones without ``narrow`` (``tables.md``)."""
     methods: dict = dict(summary["methods"])  # type: ignore[call-overload]
     # Table III is intersection matching: the localization baselines have no queries.
     matching = {m: v["average"] for m, v in methods.items() if m not in LOCALIZERS}
@@ -445,26 +465,30 @@ def render_tables(
     for m, v in methods.items():
         for s, r in v["sequences"].items():
             by_seq.setdefault(s, {})[m] = r
+    matching_by_seq = {s: {m: r for m, r in by_m.items() if m in matching} for s, by_m in by_seq.items()}
     data: dict = dict(summary["data"])  # type: ignore[call-overload]
     chance = metrics.mean_over(d.get("chance_top1") for d in data.values())
     mean_chance = {k: metrics.mean_over(d.get(k) for d in data.values()) for k in chance_levels(1)}
+    source = NARROW_LABEL if narrow else label
     parts = [
         report.table_matching(
-            matching, near=True, label=label, fmt=fmt, names=names, published_rows=published,
-            chance=mean_chance if math.isfinite(chance) else None,
+            matching, near=True, label=source, fmt=fmt, names=names, published_rows=published,
+            chance=mean_chance if math.isfinite(chance) and not narrow else None,
         ),
+        report.table_windows(matching_by_seq, label=source, fmt=fmt, names=names),
         report.table_matching_by_sequence(
-            {s: {m: r for m, r in by_m.items() if m in matching} for s, by_m in by_seq.items()},
-            chance_by_seq=data, averages=matching, label=label, fmt=fmt, names=names,
+            matching_by_seq, chance_by_seq=data, averages=matching, label=source, fmt=fmt, names=names,
         ),
         report.table_localization(
-            by_seq, label=label, fmt=fmt, names=names, averages=averages, published_rows=published,
+            by_seq, label=source, fmt=fmt, names=names, averages=averages, published_rows=published,
+            sequences=list(by_seq) if narrow else None,
             floor={s: d for s, d in data.items() if any(k.startswith(FLOOR_PREFIX) for k in d)},
             floor_average=summary.get("map_floor"),  # type: ignore[arg-type]
         ),
-        report.table_data(data, label=label, fmt=fmt, published_rows=published),
+        report.table_data(data, label=source, fmt=fmt, published_rows=published and not narrow),
     ]  # fmt: skip
-    return "\n\n".join(parts) + "\n"
+    head = [f"{NARROW_LABEL}: {label}"] if narrow else []
+    return "\n\n".join([*head, *parts]) + "\n"
 
 
 REPORT_MARKER = "interkey_report.json"
@@ -513,7 +537,7 @@ def write_report(
         for m, mr in by_method.items():
             write_evaluation_files(
                 out, f"{s}_{m}", mr.evaluation, mr.run, bundles[s].projection,
-                times=None, radii=cfg.evaluation.recall_radii_m,
+                times=mr.evaluation.times, radii=cfg.evaluation.recall_radii_m,
             )  # fmt: skip
     return summary
 

@@ -5,6 +5,8 @@ database's frame G through the sequence's georeference. Which queries count:
 
 * ``queries`` -- every keyframe window whose site was detected AND described (it has a keypoint and
   was matched); windows without a detection are not queries. Recall@TopN is reported over these.
+  ``windows`` (every keyframe window processed) and ``detected`` (those with a detected junction)
+  stand beside it, as :class:`interkey.query.WindowCounts` defines all three.
 * ``queries_near`` -- the subset whose refined position (moved to G with the ground truth) lies
   within ``evaluation.true_match_m`` of some map intersection's refined keypoint position (the
   positions a retrieval returns, so exactly the queries that can be true at all). Recall@TopN
@@ -21,6 +23,7 @@ import numpy as np
 
 from ..config import EvaluationConfig
 from ..geo import SE2
+from ..query import WindowCounts
 from . import metrics
 
 if TYPE_CHECKING:  # for the annotation only: this module stays a pure computation
@@ -36,9 +39,13 @@ class SequenceEvaluation:
         Arrays kept for plots: ``gt_xy`` (N, 2) and ``est_xy`` (N, 2, NaN: no estimate) metres in G,
         ``errors`` (N,) metres (NaN: none), ``query_xy`` (Q, 2) refined query positions in G (ground
         truth), ``top1_xy`` (Q, 2) the Top-1 map intersections, ``top1_true`` (Q,), ``top1_distance``
-        (Q,) Hamming distances. ``extra`` holds a method's own figures, written into ``results.json``
+        (Q,) Hamming distances, ``top1_accepted`` (Q,) bool: the Top-1 candidate passed the matcher's
+        decision (the run used it). ``extra`` holds a method's own figures, written into ``results.json``
         beside the common keys (OSM Context: its per-keyframe recall); ``matches_intersections`` is false
-    for a method without intersection queries (its matching figures are NaN, it has no Fig. 5)."""
+    for a method without intersection queries (its matching figures are NaN, it has no Fig. 5).
+    ``windows`` and ``detected`` count the run's keyframe windows and those with a detection
+    (:class:`~interkey.query.WindowCounts`); ``times`` (N,) float64 seconds of every frame, for the
+    report's files (``None``: unknown)."""
 
     sequence: str
     method: str
@@ -58,12 +65,22 @@ class SequenceEvaluation:
     top1_xy: np.ndarray = field(repr=False)
     top1_true: np.ndarray = field(repr=False)
     top1_distance: np.ndarray = field(repr=False)
+    top1_accepted: np.ndarray = field(repr=False)
     extra: Mapping[str, float | int] = field(default_factory=dict)
     matches_intersections: bool = True
+    windows: int = 0
+    detected: int = 0
+    times: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def queries(self) -> int:
         return len(self.query_xy)
+
+    @property
+    def counts(self) -> WindowCounts:
+        """Windows, detected windows and queries of the run (the same as ``WindowCounts.of`` of
+        its records)."""
+        return WindowCounts(windows=self.windows, detected=self.detected, queries=self.queries)
 
     def to_dict(self) -> dict[str, float | int | str]:
         """The JSON keys of ``results.json`` (fractions, not percent)."""
@@ -80,6 +97,8 @@ class SequenceEvaluation:
             "average_precision": _num(self.average_precision),
             "position_rmse_m": _num(metrics.position_rmse(self.errors)),
             "localized_frames": int(np.isfinite(self.errors).sum()),
+            "windows": self.windows,
+            "detected": self.detected,
             "queries": self.queries,
             "queries_near": self.queries_near,
             "near_share": _num(metrics.near_share(self.queries_near, self.queries)),
@@ -106,6 +125,7 @@ def evaluate_run(
     descriptor_bytes: int,
     extra: Mapping[str, float | int] | None = None,
     matches_intersections: bool = True,
+    times: np.ndarray | None = None,
 ) -> SequenceEvaluation:
     """Metrics of one run.
 
@@ -124,9 +144,12 @@ def evaluate_run(
         A method's own figures for :attr:`SequenceEvaluation.extra`; false for a method without
         intersection queries (``records`` empty: OSM Context), which gets NaN matching figures
         and its localization figures alone.
+    times
+        (N,) seconds of every frame, kept for the report's files (:attr:`SequenceEvaluation.times`).
     """
     radius = cfg.true_match_m
-    matched = [r for r in records if r.candidates and r.T_Lc_I is not None]
+    counts = WindowCounts.of(records)
+    matched = [r for r in records if r.matched]
     q = len(matched)
     query_xy = np.full((q, 2), np.nan)
     cand_xy = np.full((q, TOP_N, 2), np.nan)
@@ -162,8 +185,12 @@ def evaluate_run(
         top1_xy=cand_xy[:, 0] if q else np.zeros((0, 2)),
         top1_true=top1_true,
         top1_distance=top1_dist,
+        top1_accepted=np.array([bool(r.accepted) for r in matched], dtype=bool),
         extra=dict(extra or {}),
         matches_intersections=matches_intersections,
+        windows=counts.windows,
+        detected=counts.detected,
+        times=None if times is None else np.asarray(times, dtype=float),
     )
 
 

@@ -564,8 +564,9 @@ def average_matching(results_by_seq: Mapping[str, Any]) -> dict[str, Any]:
     sequences without queries) of ``recall_top1/5/10``, ``recall_near_top1/5/10`` and
     ``average_precision``, and of each sequence's ``near_share`` (:func:`near_share` of its
     counts: the ceiling of the averaged Recall@TopN over all queries); ``queries`` and
-    ``queries_near`` summed (``queries_near`` -1 when any sequence lacks it);
-    ``descriptor_bytes`` the largest given; ``sequences`` their number.
+    ``queries_near`` summed (``queries_near`` -1 when any sequence lacks it), and so are
+    ``windows`` and ``detected`` where every sequence has them; ``descriptor_bytes`` the largest
+    given; ``sequences`` their number.
 
     ``results_by_seq`` maps sequence -> :class:`MatchingResult` or its dict (any dict with those
     keys, fractions). Returns fractions."""
@@ -576,6 +577,9 @@ def average_matching(results_by_seq: Mapping[str, Any]) -> dict[str, Any]:
     near = [int(r.get("queries_near", -1)) for r in rows]
     out["queries"] = sum(int(r.get("queries", 0)) for r in rows)
     out["queries_near"] = sum(near) if rows and min(near) >= 0 else -1
+    for key in ("windows", "detected"):
+        if rows and all(key in r for r in rows):
+            out[key] = sum(int(r[key]) for r in rows)
     sizes = [int(r["descriptor_bytes"]) for r in rows if "descriptor_bytes" in r]
     out["descriptor_bytes"] = max(sizes, default=0)
     out["sequences"] = len(rows)

@@ -302,7 +302,8 @@ class WindowSite:
 
 def window_query_site(seq: ScanSequence, spec: WindowSpec, cfg: Config, gt_G: np.ndarray) -> WindowSite:
     """Accumulate ``spec``'s frames of ``seq`` as one window and detect its site (``cfg`` already
-    relaxed for the few frames); the window's points kept for the verification."""
+    capped for the few frames: ``few_frames_config``); the window's points kept for the
+    verification."""
     window = frames_window(spec.frames)
     imprints, site = window_site(accumulate(seq, window, cfg), cfg)
     qs = QuerySite(
@@ -525,7 +526,7 @@ def window_records(
     real_sites: dict[WindowSpec, WindowSite] | None = None,
 ) -> list[WindowRecord]:
     """Every method's records of one window of ``seq`` in one mode (``cfg`` the mode's, not yet
-    relaxed for the few frames). ``real_sites`` collects the defaults' site for the pictures."""
+    capped for the few frames). ``real_sites`` collects the defaults' site for the pictures."""
     gt_G = accuracy.ground_truth_in(seq, bundle.projection)
     few, _ = few_frames_config(cfg, len(spec.frames))
     ws = window_query_site(seq, spec, few, gt_G)

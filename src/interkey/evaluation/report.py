@@ -368,6 +368,49 @@ def _near_share_known(r: Mapping[str, Any]) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------
+# Windows, detections and queries
+# ---------------------------------------------------------------------------------------------
+
+WINDOW_COUNTS = ("windows", "detected", "queries")
+"""The keys of :func:`table_windows` (:class:`interkey.query.WindowCounts`)."""
+
+
+def table_windows(
+    results_by_seq_method: Mapping[str, Mapping[str, Any]],
+    *,
+    label: str = "this run",
+    fmt: Format = "markdown",
+    title: str | None = "Keyframe windows, those with a detected junction, and queries (detected, matched)",
+    names: Mapping[str, str] | None = None,
+) -> str:
+    """Per sequence and method: ``windows`` (keyframe windows processed), ``detected`` (those with
+    a detected junction) and ``queries`` (detected windows that were matched: what Recall@TopN
+    counts), the words ``interkey localize`` and ``interkey evaluate`` print.
+
+    ``results_by_seq_method`` as for :func:`table_localization`; a count over several seeds prints
+    as ``mean ± std`` with one decimal, unless every seed had the same."""
+    names = names or {}
+    rows: list[list[str]] = []
+    for seq, by_method in results_by_seq_method.items():
+        for m in _ordered(by_method, published.TABLE_III):
+            r = metrics.result_dict(by_method[m])
+            rows.append([names.get(m, display_name(m)), label, seq, *(_count(r, k) for k in WINDOW_COUNTS)])
+    header = ["Method", "Source", "Sequence", "Windows", "Detected", "Queries"]
+    return render_table(header, rows, fmt=fmt, align="lllrrr", title=title)
+
+
+def _count(r: Mapping[str, Any], key: str) -> str:
+    """A count of a result dict: the integer, or over seeds that differ, ``mean ± std``."""
+    v, std = r.get(key), r.get(f"{key}_std")
+    if v is None or not math.isfinite(float(v)):
+        return MISSING
+    if float(v).is_integer() and not std:
+        return str(int(v))
+    spread = f" ± {float(std):.1f}" if std is not None and math.isfinite(float(std)) else ""
+    return f"{float(v):.1f}{spread}"
+
+
+# ---------------------------------------------------------------------------------------------
 # Table I: data
 # ---------------------------------------------------------------------------------------------
 

@@ -35,8 +35,8 @@ import numpy as np
 
 from ..config import Config, MatchConfig, RegisterConfig
 from ..geo import SE2
-from ..localize import georeference
 from ..methods import DescriptorMethod, decision_threshold
+from ..pose import georeference
 from ..track.nearest import near_counts
 from ..track.register import MapGeometry, ScanPoints, register
 from ..types import Site

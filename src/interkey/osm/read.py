@@ -1,6 +1,6 @@
 """Read an OpenStreetMap extract into projected :class:`~interkey.types.MapData` (Sec. III-A).
 
-Two kinds of input are understood:
+Three kinds of input are understood:
 
 * OSM files -- ``.osm`` (XML), ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf`` (also plain ``.pbf``) --
   read with pyosmium (``osmium.FileProcessor``) with node locations and area assembly, so that
@@ -10,6 +10,9 @@ Two kinds of input are understood:
   hstore string ``other_tags``; buildings are (Multi)Polygon features with a ``building`` column.
   A roads file ``X_roads.geojson`` takes its buildings from ``X_buildings.geojson`` beside it
   unless another file is named.
+* Overpass API JSON (``[out:json]``, :mod:`interkey.osm.overpass`), told from GeoJSON by its
+  content (an object with ``elements``) under the same suffixes: nodes, ways and multipolygon
+  relations, with the tags read as for an OSM file.
 
 Everything is projected to the metric frame G of one :class:`~interkey.geo.Projection` (default:
 centred on the bounding box of every node of the roads, buildings and areas read).
@@ -20,14 +23,21 @@ Choices where OSM leaves room (documented in ``docs/map.md``):
   consecutive nodes. Repeated consecutive nodes are skipped; a segment shared by several ways
   is kept once, attributed to the way with the smallest OSM id. Nodes whose location is missing
   from the extract cut their way there.
-* GeoJSON has no node ids: a vertex gets the negative id ``-(((lat7 + 9e8) << 32) | (lon7 +
-  1.8e9)) - 1`` from its coordinates in units of 1e-7 degree (OSM's precision), so vertices that
-  features share become one node, and ids are stable and never collide with real (positive) ids.
+* GeoJSON lines carry no node ids: a vertex gets the negative id ``-(((lat7 + 9e8) << 32) |
+  (lon7 + 1.8e9)) - 1`` from its coordinates in units of 1e-7 degree (OSM's precision), so vertices
+  that features share become one node, and ids are stable and never collide with real (positive)
+  ids. Where the roads file has a Point feature with a positive node id (property ``@id``,
+  ``osm_id`` or ``id``, or the Feature's ``id``; ``123`` or ``"node/123"``) at a vertex's rounded
+  coordinates, the vertex keeps that id (the smallest, where several Points share a position; an
+  id given at two positions is not used, with a warning). A feature without ``osm_way_id`` and
+  ``osm_id`` takes its way or relation id from ``@id``, ``id`` or the Feature's ``id`` the same way.
+* A map without buildings is read, with one warning (:func:`no_buildings_message`).
 * ``Way.tags`` holds every tag of the way except ``highway`` and ``name``, which are fields.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -43,6 +53,7 @@ import shapely
 from ..errors import InputFileError, MapError, brief, clip
 from ..geo import Projection
 from ..types import Area, Building, MapData, RoadGraph, Way
+from .overpass import is_overpass, parse_overpass
 
 log = logging.getLogger(__name__)
 
@@ -117,13 +128,71 @@ def default_buildings_path(roads_path: str | Path) -> Path | None:
     return p.with_name(f"{stem}_buildings{tail}")
 
 
+def map_files(path: str | Path, *, buildings: str | Path | None = None) -> tuple[Path, ...]:
+    """The files a map is read from: ``path``, then ``buildings`` if given, else for a GeoJSON
+    (``.geojson`` / ``.json``) map its :func:`default_buildings_path` where that file exists."""
+    path = Path(path)
+    if buildings is None and map_format(path) == "geojson":
+        sibling = default_buildings_path(path)
+        buildings = sibling if sibling is not None and sibling.is_file() else None
+    return (path,) if buildings is None else (path, Path(buildings))
+
+
+def map_sha256(files: Sequence[Path]) -> str:
+    """SHA-256 (64 hex digits) of the bytes of ``files`` one after the other (as ``cat FILES |
+    sha256sum``), read in 1 MiB blocks; :class:`InputFileError` for a file that cannot be read."""
+    digest = hashlib.sha256()
+    for f in files:
+        try:
+            with open(f, "rb") as fh:
+                while block := fh.read(1 << 20):
+                    digest.update(block)
+        except OSError as exc:
+            raise InputFileError(f, f"cannot read file ({exc.strerror or exc})") from exc
+    return digest.hexdigest()
+
+
+def no_buildings_message(path: str | Path, buildings: Path | None, *, required: bool = False) -> str:
+    """The one line every reader of a map says of a map without buildings (``buildings``: the
+    buildings file it was read with, or ``None``): a warning, or with ``required`` the refusal of
+    a command that needs buildings."""
+    path = Path(path)
+    if buildings is not None:
+        why = f"{buildings} holds no building polygons"
+    elif map_format(path) == "geojson":
+        sibling = default_buildings_path(path)
+        why = (
+            f"none in it and no buildings file {sibling}"
+            if sibling
+            else "none in it and no buildings file given"
+        )
+    else:
+        why = "no building=* ways or relations in it"
+    if required:
+        return f"{path}: the map has no buildings ({why}), and buildings are required"
+    return f"{path}: the map has no buildings ({why}); building imprints will be empty"
+
+
+def is_building_record(record: _RawRoad | _RawPolygon) -> bool:
+    """Whether a raw record of :func:`iter_map_records` is a building that :func:`read_map`
+    keeps (an outer ring with three located vertices), so that a streamed build counts the
+    buildings of the map without assembling it."""
+    return (
+        isinstance(record, _RawPolygon)
+        and _is_building(record.tags)
+        and any(np.isfinite(ext).all(axis=1).sum() >= 3 for ext, _ in record.parts)
+    )
+
+
 def read_map(
     path: str | Path,
     *,
     buildings: str | Path | None = None,
     projection: Projection | None = None,
+    require_buildings: bool = False,
 ) -> MapData:
-    """Read an OSM extract (``.osm``, ``.osm.bz2``, ``.osm.pbf``) or OSM GeoJSON into map data.
+    """Read an OSM extract (``.osm``, ``.osm.bz2``, ``.osm.pbf``), OSM GeoJSON or Overpass JSON
+    into map data.
 
     Parameters
     ----------
@@ -132,9 +201,12 @@ def read_map(
     buildings
         A file to take the buildings from instead of the map's own (any supported format). For
         a GeoJSON map it defaults to :func:`default_buildings_path`; if that file is absent only
-        the map's own building polygons count (a warning is logged when there are none).
+        the map's own building polygons count. A map without buildings is read, and the warning
+        of :func:`no_buildings_message` is logged.
     projection
         The projection to frame G; default: centred on the bounding box of all nodes read.
+    require_buildings
+        Refuse a map without buildings (a :class:`MapError`, no warning).
 
     Returns
     -------
@@ -149,19 +221,13 @@ def read_map(
     InputFileError
         Missing, unreadable, truncated or malformed file.
     MapError
-        The file is valid but holds no roads.
+        The file is valid but holds no roads (or no buildings, with ``require_buildings``).
     """
     path = Path(path)
     fmt = map_format(path)
     raw = _read_raw(path, fmt)
-    if buildings is None and fmt == "geojson":
-        sibling = default_buildings_path(path)
-        if sibling is not None and sibling.is_file():
-            buildings = sibling
-        elif not any(_is_building(p.tags) for p in raw.polygons):
-            raw.warnings.append(
-                f"{path}: no buildings file ({sibling or 'none given'}); the map has no buildings"
-            )
+    files = map_files(path, buildings=buildings)
+    buildings = files[1] if len(files) > 1 else None
     if buildings is not None:
         extra = _read_raw(Path(buildings), map_format(buildings))
         own = [p for p in raw.polygons if not _is_building(p.tags)]
@@ -172,6 +238,10 @@ def read_map(
     if projection is None:
         projection = _centred_projection(raw, path)
     data = _assemble(raw, projection, source=str(path))
+    if not data.buildings:
+        if require_buildings:
+            raise MapError(no_buildings_message(path, buildings, required=True))
+        raw.warnings.append(no_buildings_message(path, buildings))
     # Warnings only for a map that could be read: a refused file gets its one error line alone.
     for text in raw.warnings:
         log.warning("%s", text)
@@ -187,9 +257,8 @@ def iter_map_records(
     a tile's into :class:`MapData`. ``buildings`` as in :func:`read_map`."""
     path = Path(path)
     fmt = map_format(path)
-    if buildings is None and fmt == "geojson":
-        sibling = default_buildings_path(path)
-        buildings = sibling if sibling is not None and sibling.is_file() else None
+    files = map_files(path, buildings=buildings)
+    buildings = files[1] if len(files) > 1 else None
     own = _iter_records(path, fmt)
     if buildings is None:
         yield from own
@@ -233,7 +302,7 @@ def _read_raw(path: Path, fmt: MapFormat) -> _Raw:
     _check_file(path)
     if fmt == "osm":
         return _read_osm(path)
-    return _read_geojson(path)
+    return _read_json(path)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -262,12 +331,16 @@ def _read_osm(path: Path) -> _Raw:
             raw.trees.append((rec.lat, rec.lon))
         else:
             (raw.roads if isinstance(rec, _RawRoad) else raw.polygons).append(rec)
+    _warn_missing_locations(raw, path)
+    return raw
+
+
+def _warn_missing_locations(raw: _Raw, path: Path) -> None:
     missing = sum(int(np.isnan(r.latlon[:, 0]).sum()) for r in raw.roads)
     if missing:
         raw.warnings.append(
             f"{path}: {missing} way nodes have no location in the extract; their ways are cut there"
         )
-    return raw
 
 
 def iter_osm_records(path: Path, *, trees: bool = False) -> Iterator[_RawRoad | _RawPolygon | _RawTree]:
@@ -335,7 +408,7 @@ def _osm_polygon(area: Any, tags: dict[str, str]) -> _RawPolygon:
 # ---------------------------------------------------------------------------------------------
 
 _HSTORE = re.compile(r'"((?:[^"\\]|\\.)*)"=>"((?:[^"\\]|\\.)*)"')
-_GEOJSON_SKIP = frozenset({"osm_id", "osm_way_id", "other_tags", "z_order"})
+_GEOJSON_SKIP = frozenset({"osm_id", "osm_way_id", "other_tags", "z_order", "@id", "id"})
 
 
 def parse_hstore(text: str | None) -> dict[str, str]:
@@ -349,7 +422,8 @@ def _unescape(s: str) -> str:
     return re.sub(r"\\(.)", r"\1", s)
 
 
-def _read_geojson(path: Path) -> _Raw:
+def _read_json(path: Path) -> _Raw:
+    """A ``.geojson`` / ``.json`` file: GeoJSON, or Overpass JSON (told by its content)."""
     try:
         data = json.loads(path.read_bytes())
     except OSError as exc:
@@ -358,14 +432,35 @@ def _read_geojson(path: Path) -> _Raw:
         raise InputFileError(path, f"not valid GeoJSON ({clip(str(exc))})") from exc
     except RecursionError:
         raise InputFileError(path, "not valid GeoJSON (nested too deeply)") from None
+    if is_overpass(data):
+        return _read_overpass(data, path)
     if not isinstance(data, dict) or not isinstance(data.get("features"), list):
-        raise InputFileError(path, "not valid GeoJSON (expected a FeatureCollection with a 'features' list)")
+        raise InputFileError(
+            path,
+            "not valid GeoJSON (expected a FeatureCollection with a 'features' list, "
+            "or Overpass JSON with an 'elements' list)",
+        )
     raw = _Raw()
+    points: list[tuple[int, int]] = []
     for i, feature in enumerate(data["features"]):
         try:
-            _geojson_feature(feature, i, raw)
+            _geojson_feature(feature, i, raw, points)
         except _BadFeature as exc:
             raise InputFileError(path, f"not valid GeoJSON: feature {i}: {exc}") from None
+    _keep_node_ids(raw, points, path)
+    return raw
+
+
+def _read_overpass(data: dict[str, Any], path: Path) -> _Raw:
+    """Overpass JSON's records, with the tags read as for an OSM file (:func:`iter_osm_records`)."""
+    parsed = parse_overpass(
+        data, path, polygon=lambda tags: _is_building(tags) or _area_kind(tags) is not None
+    )
+    raw = _Raw(warnings=parsed.warnings)
+    raw.roads = [_RawRoad(w.osm_id, w.tags, w.node_ids, w.latlon) for w in parsed.ways if "highway" in w.tags]
+    raw.polygons = [_RawPolygon(p.osm_id, p.tags, p.parts) for p in parsed.polygons]
+    raw.trees = [(lat, lon) for lat, lon, tags in parsed.points if tags.get("natural") == "tree"]
+    _warn_missing_locations(raw, path)
     return raw
 
 
@@ -376,7 +471,9 @@ class _BadFeature(Exception):
 _INT64 = (-(2**63), 2**63 - 1)
 
 
-def _geojson_feature(feature: Any, index: int, raw: _Raw) -> None:
+def _geojson_feature(feature: Any, index: int, raw: _Raw, points: list[tuple[int, int]]) -> None:
+    """Append the feature's road, polygon or tree to ``raw``, and the (coordinate id, node id) of
+    a Point with a node id to ``points``."""
     if not isinstance(feature, dict):
         raise _BadFeature(f"not an object but {brief(feature)}")
     props = feature.get("properties") or {}
@@ -390,13 +487,23 @@ def _geojson_feature(feature: Any, index: int, raw: _Raw) -> None:
     other = props.get("other_tags")
     tags = parse_hstore(other if isinstance(other, str) else None)
     tags.update({str(k): str(v) for k, v in props.items() if v is not None and k not in _GEOJSON_SKIP})
-    osm_id = _osm_id(props.get("osm_way_id") or props.get("osm_id"), index)
+    given = props.get("osm_way_id") or props.get("osm_id")
+    osm_id = _osm_id(given, index)
     kind = geom.get("type")
+    ids = (props.get("@id"), given, props.get("id"), feature.get("id"))
     if kind == "Point":
-        if tags.get("natural") == "tree":
-            lon, lat = _positions([geom.get("coordinates")])[0]
-            raw.trees.append((float(lat), float(lon)))
+        node_id = _given_id(ids, ("node",))
+        if tags.get("natural") == "tree" or node_id is not None:
+            lonlat = _positions([geom.get("coordinates")])
+            if tags.get("natural") == "tree":
+                raw.trees.append((float(lonlat[0, 1]), float(lonlat[0, 0])))
+            if node_id is not None:
+                points.append((int(geojson_node_ids(lonlat)[0]), node_id))
         return
+    if given in (None, ""):
+        osm_id = (
+            _given_id(ids, ("way", "relation") if kind in ("Polygon", "MultiPolygon") else ("way",)) or osm_id
+        )
     if kind in ("LineString", "MultiLineString"):
         if "highway" not in tags:
             return
@@ -414,6 +521,51 @@ def _geojson_feature(feature: Any, index: int, raw: _Raw) -> None:
             if arrs:
                 poly.parts.append((arrs[0], arrs[1:]))
         raw.polygons.append(poly)
+
+
+_GIVEN_ID = re.compile(r"(?:(node|way|relation)/)?([0-9]{1,19})")
+
+
+def _given_id(values: Iterable[Any], kinds: tuple[str, ...]) -> int | None:
+    """The first of ``values`` that is a positive 64-bit OSM id of an element of one of ``kinds``:
+    an integer, a string of one, or ``"way/123"`` (osmtogeojson, Overpass turbo); values of
+    another kind or form are passed over (they are not an error: ``id`` may be anything)."""
+    for value in values:
+        if isinstance(value, str):
+            m = _GIVEN_ID.fullmatch(value.strip())
+            if m is None or m.group(1) not in (None, *kinds):
+                continue
+            value = int(m.group(2))
+        if type(value) is int and 0 < value <= _INT64[1]:
+            return value
+    return None
+
+
+def _keep_node_ids(raw: _Raw, points: list[tuple[int, int]], path: Path) -> None:
+    """Give road vertices the node ids of the Points at their coordinates (``points``: (coordinate
+    id of :func:`geojson_node_ids`, node id)): the smallest id of a position; an id given at two
+    positions is not used."""
+    if not points:
+        return
+    key, nid = np.array(points, dtype=np.int64).T
+    order = np.lexsort((nid, key))
+    key, nid = key[order], nid[order]
+    first = np.concatenate(([True], key[1:] != key[:-1]))
+    key, nid = key[first], nid[first]
+    ids, counts = np.unique(nid, return_counts=True)
+    if (counts > 1).any():
+        twice = ids[counts > 1]
+        raw.warnings.append(
+            f"{path}: node id {twice[0]} is given to Points at {counts[counts > 1][0]} positions "
+            f"({len(twice)} such ids); their vertices keep ids made from their coordinates"
+        )
+        keep = ~np.isin(nid, twice)
+        key, nid = key[keep], nid[keep]
+        if not len(key):
+            return
+    for road in raw.roads:
+        pos = np.minimum(np.searchsorted(key, road.node_ids), len(key) - 1)
+        road.node_ids = np.where(key[pos] == road.node_ids, nid[pos], road.node_ids)
 
 
 def _osm_id(value: Any, index: int) -> int:

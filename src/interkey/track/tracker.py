@@ -2,7 +2,7 @@
 registrations of every window fused over the drive (beyond the paper, ``register.enabled``).
 
 The paper sets the alignment ``A = T_G_O`` at each fix and carries the pose by odometry until the
-next (:func:`interkey.localize.track`). Here ``A`` is a Kalman state (:mod:`.filter`): the first
+next (:func:`interkey.pose.track`). Here ``A`` is a Kalman state (:mod:`.filter`): the first
 fix starts it, every later window's registration (:mod:`.register`) corrects it along the
 directions its fit constrains, and a later fix is fused when it agrees with the track (squared
 Mahalanobis distance at most ``register.gate_chi2``) and restarts the track when it does not, as
@@ -27,7 +27,7 @@ import numpy as np
 
 from ..config import RegisterConfig
 from ..geo import SE2, planar
-from ..localize import Fix
+from ..pose import Fix
 from .filter import AlignmentState, Drift, delta_between
 from .register import TOO_FEW_POINTS, MapGeometry, ScanPoints, register
 
@@ -93,7 +93,7 @@ def track_registered(
 ) -> tuple[np.ndarray, np.ndarray, TrackStats]:
     """Global pose of every frame from the fixes, the registrations and the odometry.
 
-    ``fixes`` as for :func:`interkey.localize.track` (any order), ``T_O_L`` (N, 4, 4) the
+    ``fixes`` as for :func:`interkey.pose.track` (any order), ``T_O_L`` (N, 4, 4) the
     odometry. Returns (N, 3) x, y (metres, G), yaw (radians) per frame (NaN before the first fix),
     (N,) the index into ``fixes`` of the fix the track last started from or fused (-1: none) and
     the drive's counts."""

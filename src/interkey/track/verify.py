@@ -2,7 +2,7 @@
 paper, ``localize.verification: sequence``).
 
 A window sees an intersection for many windows in a row (the windows overlap by all but one
-keyframe), so the pairwise check of :func:`interkey.localize.consistent_fixes` is often passed by
+keyframe), so the pairwise check of :func:`interkey.pose.consistent_fixes` is often passed by
 one intersection seen twice: a repeated block pattern, matched to the wrong block, then agrees
 with itself. Here the detections are grouped into *landmarks*, one per physical intersection
 (detections within ``localize.landmark_m`` of each other in the odometry frame O, in nearby
@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 
 from ..config import LocalizeConfig
 from ..geo import SE2
-from ..localize import Fix
+from ..pose import Fix
 
 HIT, JUNCTION, MISS = "hit", "junction", "miss"
 

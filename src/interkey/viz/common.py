@@ -1,16 +1,59 @@
-"""Pieces every picture shares: a round scale-bar length, and latitude / longitude axes beside the
-metres of the map frame G."""
+"""Pieces every picture shares: the map background around a trajectory, the error classes of
+Fig. 4, a round scale-bar length, and latitude / longitude axes beside the metres of the map
+frame G."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+import shapely
 
+from ..config import RoadsConfig
 from ..geo import Projection
+from ..osm.graph import drivable_graph
+from ..types import MapData
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+
+
+def map_background(
+    data: MapData | None, around_xy: np.ndarray, margin_m: float
+) -> tuple[np.ndarray, list[shapely.Polygon | shapely.MultiPolygon]]:
+    """What the map figures draw beneath a trajectory: the drivable road segments (every road a
+    car may use, preset ``drive``) and the building footprints of ``data`` that lie wholly inside
+    the bounding box of ``around_xy`` widened by ``margin_m``.
+
+    ``around_xy`` is (N, 2) float metres in frame G (NaN rows ignored). Returns the segments as
+    (E, 2, 2) float64 metres in G (``[e, 0]``, ``[e, 1]`` the ends) and the footprints as shapely
+    polygons in G; none of either where ``data`` is None."""
+    if data is None:
+        return np.zeros((0, 2, 2)), []
+    graph = drivable_graph(data.roads, RoadsConfig(preset="drive"))
+    segments = graph.xy[graph.edges]
+    lo = np.nanmin(around_xy, axis=0) - margin_m
+    hi = np.nanmax(around_xy, axis=0) + margin_m
+    keep = np.all((segments.min(axis=1) > lo) & (segments.max(axis=1) < hi), axis=1)
+    buildings = [b.polygon for b in data.buildings if _inside(b.polygon.bounds, lo, hi)]
+    return segments[keep], buildings
+
+
+def _inside(bounds: tuple[float, float, float, float], lo: np.ndarray, hi: np.ndarray) -> bool:
+    return bounds[0] > lo[0] and bounds[1] > lo[1] and bounds[2] < hi[0] and bounds[3] < hi[1]
+
+
+def error_classes(errors: np.ndarray, radii: Sequence[float]) -> np.ndarray:
+    """(N,) int64: the class of each position error of ``errors`` ((N,) float metres) as in the
+    paper's Fig. 4: ``i`` where ``radii[i - 1] <= error < radii[i]`` (0 below ``radii[0]``,
+    ``len(radii)`` at or beyond the last bound), -1 for NaN (no estimate). Strict bounds, as
+    Recall@K m's "<": an error equal to a bound falls in the worse class."""
+    err = np.asarray(errors, dtype=float).ravel()
+    cls = np.full(err.shape, -1, dtype=np.int64)
+    ok = np.isfinite(err)
+    cls[ok] = np.searchsorted(np.asarray(radii, dtype=float), err[ok], side="right")
+    return cls
 
 
 def scale_bar_length_m(width_m: float) -> float:

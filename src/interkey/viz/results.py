@@ -27,16 +27,15 @@ from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from ..config import RECALL_RADII_M, RoadsConfig
+from ..config import RECALL_RADII_M
 from ..errors import InterkeyError
 from ..evaluation.evaluate import SequenceEvaluation
 from ..evaluation.metrics import PRCurve, average_precision, localization_errors, recall_at_k_m
 from ..evaluation.published import display_name
 from ..fileio import atomic_write_bytes
 from ..geo import Projection
-from ..osm.graph import drivable_graph
 from ..types import MapData
-from .common import latlon_axes
+from .common import error_classes, latlon_axes, map_background
 
 # Fig. 4 of the paper: blue < 2 m, cyan < 5 m, green < 10 m, black worse.
 ERROR_COLOURS = ("#1f3fd6", "#00c5dc", "#2ca02c", "#000000")
@@ -121,10 +120,7 @@ def plot_localization(
     ax.plot(gt[:, 0], gt[:, 1], color=NO_ESTIMATE_COLOUR, lw=0.8, zorder=2)
 
     n = max(len(gt), 1)
-    cls = np.full(len(gt), -1)  # -1: no estimate
-    ok = np.isfinite(err)
-    # side="right": an error equal to a bound falls in the worse class, as Recall@K m's strict "<".
-    cls[ok] = np.searchsorted(np.asarray(radii), err[ok], side="right")
+    cls = error_classes(err, radii)  # -1: no estimate
     names = (
         f"< {radii[0]:g} m",
         f"{radii[0]:g}–{radii[1]:g} m",
@@ -461,18 +457,7 @@ def plot_sequence(
     Returns the paths written."""
     projection = projection or (data.projection if data is not None else None)
     out = Path(out_dir)
-    if data is not None:
-        graph = drivable_graph(data.roads, RoadsConfig(preset="drive"))
-        segments = graph.xy[graph.edges]
-        buildings = [b.polygon for b in data.buildings]
-    else:
-        segments, buildings = np.zeros((0, 2, 2)), []
-    first = next(iter(evaluations.values()))
-    lo = np.nanmin(first.gt_xy, axis=0) - 150.0
-    hi = np.nanmax(first.gt_xy, axis=0) + 150.0
-    keep = np.all((segments.min(axis=1) > lo) & (segments.max(axis=1) < hi), axis=1)
-    segments = segments[keep]
-    buildings = [p for p in buildings if _inside(p.bounds, lo, hi)]
+    segments, buildings = map_background(data, next(iter(evaluations.values())).gt_xy, 150.0)
     written = []
     for method, ev in evaluations.items():
         title = display_name(method)
@@ -494,6 +479,7 @@ def plot_sequence(
             plot_matches(
                 out / f"matches_{sequence}_{method}.png",
                 road_segments_G=segments,
+                buildings=buildings,
                 gt_xy=ev.gt_xy,
                 query_xy_G=ev.query_xy,
                 match_xy_G=ev.top1_xy,
@@ -514,7 +500,3 @@ def plot_sequence(
             )
         )
     return written
-
-
-def _inside(bounds: tuple[float, float, float, float], lo: np.ndarray, hi: np.ndarray) -> bool:
-    return bounds[0] > lo[0] and bounds[1] > lo[1] and bounds[2] < hi[0] and bounds[3] < hi[1]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from interkey.geo import SE2
-from interkey.localize import Fix, georeference, track
+from interkey.pose import Fix, georeference, track
 
 
 def _poses(planar: list[tuple[float, float, float]]) -> np.ndarray:
