@@ -272,17 +272,30 @@ def benchmark(
     ),
     config: Path | None = ConfigOption,
     force: bool = ForceOption,
+    resume: bool = typer.Option(
+        False,
+        "--resume",
+        help="Reuse the jobs (sequence x seed) that an interrupted run with the same --out and the same "
+        "options finished: they are kept in .OUT.jobs/ beside the output until a run completes; a job "
+        "file of another configuration, method list, data folder or interkey version is not reused "
+        "(one line says so) and is computed again. The results are those of an uninterrupted run.",
+    ),
 ) -> None:
     """The KITTI-on-OSM benchmark of the paper's Tables III, IV and I.
 
     Real OSM maps and real KITTI trajectories, simulated LiDAR and drifting odometry; InterKey,
     Scan Context and BRISK on the same sites, OSM Context on the same keyframes, over one or
     several simulator seeds (mean and standard deviation of every figure); jobs (sequence x
-    seed) on --workers processes. With --real: windows of real labelled KITTI scans instead."""
+    seed) on --workers processes; each finished job is kept on disk until the run completes, so
+    that --resume after an interrupt computes only the missing ones. With --real: windows of real
+    labelled KITTI scans instead."""
     from ..evaluation import accuracy as bm
+    from ..evaluation.jobcache import job_key, kept_until_done
     from ..evaluation.parallel import map_jobs
-    from ..fileio import atomic_dir
+    from ..fileio import atomic_dir, claim_output
 
+    if resume and real is not None:
+        raise InterkeyError("--resume applies to the simulated benchmark, not to --real")
     if real is not None:
         rw_out = out or Path("out/real_windows")
         _real_windows(real, data, real_map, windows, methods, seeds, rw_out, config, force=force)
@@ -292,7 +305,13 @@ def benchmark(
     out = out or Path("out/benchmark")
 
     inputs = (data, config)
-    with atomic_dir(out, marker=bm.REPORT_MARKER, inputs=inputs, force=force) as tmp:  # before any work
+    # Claimed (and locked) before any work; the job cache is removed after the report's swap,
+    # still under the lock (evaluation.jobcache).
+    with (
+        claim_output(out, marker=bm.REPORT_MARKER, inputs=inputs, force=force) as claimed,
+        kept_until_done(claimed) as cache,
+        atomic_dir(out, marker=bm.REPORT_MARKER, inputs=inputs, force=force) as tmp,
+    ):
         cfg = load_config(config)
         names = [s.strip() for s in sequences.split(",") if s.strip()]
         wanted = _methods(methods)
@@ -309,21 +328,39 @@ def benchmark(
                     by_map[map_name] = bm.prepare_map(data_map, cfg, wanted, progress=progress)
             bundles[s] = by_map[map_name]
         jobs = [(s, seed) for seed in seed_list for s in names]
-        n_workers = worker_count(workers, len(jobs))
+        key = job_key(cfg, methods=wanted, data_dir=root)
+        done: dict[tuple[str, int], dict[str, bm.MethodRun]] = {}
+        if resume:
+            for job in jobs:
+                cached, why = cache.load(job, key)
+                if cached is not None:
+                    done[job] = cached
+                    _print_sequence_line(job, cached, note=" (reused)")
+                elif why is not None:
+                    err_console.print(
+                        f"sequence {job[0]}, seed {job[1]}: not reusing {cache.path(job)}: {why}"
+                    )
+        else:
+            cache.clear()
+        todo = [job for job in jobs if job not in done]
+        n_workers = worker_count(workers, len(todo))
         shared = {"bundles": bundles, "data_dir": root, "cfg": cfg}
         if n_workers == 1:
-            results = []
-            for job in jobs:
+            for job in todo:
                 with progress_bar(f"sequence {job[0]}, seed {job[1]}") as progress:
-                    results.append(bm.benchmark_job(job, progress=progress, **shared))
-                _print_sequence_line(job, results[-1])
+                    done[job] = bm.benchmark_job(job, progress=progress, **shared)
+                cache.save(job, key, done[job])
+                _print_sequence_line(job, done[job])
         else:
-            with progress_bar(f"{len(jobs)} jobs on {n_workers} workers") as progress:
-                results = map_jobs(
-                    bm.benchmark_job, jobs, workers=n_workers, shared=shared, progress=progress
-                )
-            for job, result in zip(jobs, results, strict=True):
+            with progress_bar(f"{len(todo)} jobs on {n_workers} workers") as progress:
+                computed = map_jobs(
+                    bm.benchmark_job, todo, workers=n_workers, shared=shared, progress=progress,
+                    on_result=lambda job, result: cache.save(job, key, result),
+                )  # fmt: skip
+            for job, result in zip(todo, computed, strict=True):
+                done[job] = result
                 _print_sequence_line(job, result)
+        results = [done[job] for job in jobs]
         runs_by_seed: dict[int, dict[str, dict[str, bm.MethodRun]]] = {seed: {} for seed in seed_list}
         for (s, seed), result in zip(jobs, results, strict=True):
             runs_by_seed[seed][s] = result
@@ -334,7 +371,7 @@ def benchmark(
         first = seed_list[0]
         summary = _report(
             tmp, runs_by_seed[first], bundles, bm.with_seed(cfg, first), label=label,
-            extra={"wall_s": round(wall, 1), "workers": n_workers},
+            extra={"wall_s": round(wall, 1), "workers": n_workers, "jobs_reused": len(jobs) - len(todo)},
             other_seeds={k: v for k, v in runs_by_seed.items() if k != first},
         )  # fmt: skip
     _print_tables(summary, label)
@@ -401,8 +438,9 @@ def _real_windows(
     console.print(f"real windows written to {out}")
 
 
-def _print_sequence_line(job: tuple[str, int], result: dict[str, bm.MethodRun]) -> None:
-    """One line per finished job: each method's queries (keyframes) and Recall@5m."""
+def _print_sequence_line(job: tuple[str, int], result: dict[str, bm.MethodRun], *, note: str = "") -> None:
+    """One line per finished job: each method's queries (keyframes) and Recall@5m (``note``
+    after the job, e.g. that it was reused)."""
     from ..methods import LOCALIZERS
 
     if console.quiet:
@@ -413,7 +451,7 @@ def _print_sequence_line(job: tuple[str, int], result: dict[str, bm.MethodRun]) 
         what = f"{ev.extra['keyframes']} keyframes" if m in LOCALIZERS else f"{ev.queries} queries"
         parts.append(f"{m} ({what}) Recall@5m {ev.recall_km.get(5.0, float('nan')):.1%}")
     err_console.print(
-        f"sequence {job[0]}, seed {job[1]}: " + "; ".join(parts), highlight=False, soft_wrap=True
+        f"sequence {job[0]}, seed {job[1]}{note}: " + "; ".join(parts), highlight=False, soft_wrap=True
     )
 
 

@@ -29,6 +29,14 @@ GROUND_TRUTH = "ground-truth"
 DEFAULT_PERIOD_S = 0.1
 """Frame period assumed for a single-frame sequence (KITTI's Velodyne spins at 10 Hz)."""
 
+MAX_SPEED_MPS = 70.0
+"""Fastest step between two frames that odometry may claim, metres per second (252 km/h): any
+road vehicle stays under it, and a jump beyond it is a corrupt file, not a drive."""
+
+MAX_YAW_RATE_RAD_S = float(np.pi)
+"""Fastest turn between two frames, radians per second (180°/s; a car turning on the spot at
+walking pace turns about 1 rad/s)."""
+
 
 @dataclass(frozen=True)
 class PoseFile:
@@ -116,10 +124,44 @@ def load_odometry(
         problem = odometry_frame_problem(T)
         if problem is not None:
             log.warning("%s: TUM odometry is read in the LiDAR frame, and %s", path, problem)
+        check_steps(T, times, source=path)
         return T, path
-    return odometry_in_lidar_frame(
-        (rows or _one_per_frame(len(times)))(poses.T, path), frame, tr, source=path
-    ), path
+    T = odometry_in_lidar_frame((rows or _one_per_frame(len(times)))(poses.T, path), frame, tr, source=path)
+    check_steps(T, times, source=path)
+    return T, path
+
+
+def check_steps(
+    T: np.ndarray,
+    times: np.ndarray,
+    *,
+    source: str | Path,
+    max_speed_mps: float = MAX_SPEED_MPS,
+    max_yaw_rate: float = MAX_YAW_RATE_RAD_S,
+) -> None:
+    """Refuse odometry ``T`` (N, 4, 4), LiDAR axes, with a step between consecutive frames that
+    no vehicle makes: faster than ``max_speed_mps`` (m/s) or turning faster than ``max_yaw_rate``
+    (rad/s) over the frame times ``times`` (N,) s. A step with no time between its frames (equal
+    or unordered stamps) is judged over the median frame period. Raises :class:`SequenceError`
+    naming the file and the first such frame."""
+    if len(T) < 2:
+        return
+    dt = np.diff(np.asarray(times, dtype=float))
+    positive = dt[np.isfinite(dt) & (dt > 0)]
+    period = float(np.median(positive)) if positive.size else DEFAULT_PERIOD_S
+    dt = np.where(np.isfinite(dt) & (dt > 0), dt, period)
+    step = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
+    # The yaw of each relative motion: its rotation's x axis in the previous frame's x-y plane.
+    R_rel = np.einsum("nji,njk->nik", T[:-1, :3, :3], T[1:, :3, :3])
+    turn = np.abs(np.arctan2(R_rel[:, 1, 0], R_rel[:, 0, 0]))
+    bad = ~np.isfinite(step) | (step > max_speed_mps * dt) | (turn > max_yaw_rate * dt)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise SequenceError(
+            f"{source}: the odometry moves {step[k]:.4g} m and turns {np.degrees(turn[k]):.1f}° between "
+            f"frames {k} and {k + 1} ({dt[k]:.3g} s), beyond any vehicle ({max_speed_mps:g} m/s, "
+            f"{np.degrees(max_yaw_rate):.0f}°/s); is it the right file for this sequence?"
+        )
 
 
 def load_poses(path: Path, *, times: np.ndarray) -> np.ndarray:

@@ -25,18 +25,22 @@ def map_jobs(
     workers: int = 1,
     shared: dict[str, Any] | None = None,
     progress: ProgressFn | None = None,
+    on_result: Callable[[J, R], None] | None = None,
 ) -> list[R]:
     """``[fn(job, **shared) for job in jobs]``, in job order.
 
     With ``workers > 1`` the jobs run on a local cluster of that many worker processes (at most
     one per job); ``shared`` (e.g. the map bundles) is scattered to every worker once. ``fn``
     must be importable by the workers (a module-level function). ``progress(done, total)`` is
-    called as jobs finish, in any order. An exception in a job is raised here."""
+    called as jobs finish, in any order, and so is ``on_result(job, result)`` in this process
+    (e.g. to keep each finished job on disk). An exception in a job is raised here."""
     shared = shared or {}
     if workers <= 1 or len(jobs) <= 1:
         out = []
         for done, job in enumerate(jobs, start=1):
             out.append(fn(job, **shared))
+            if on_result is not None:
+                on_result(job, out[-1])
             if progress is not None:
                 progress(done, len(jobs))
         return out
@@ -55,7 +59,10 @@ def map_jobs(
             index = {f.key: i for i, f in enumerate(futures)}
             results: list[Any] = [None] * len(jobs)
             for done, fut in enumerate(as_completed(futures), start=1):
-                results[index[fut.key]] = fut.result()
+                i = index[fut.key]
+                results[i] = fut.result()
+                if on_result is not None:
+                    on_result(jobs[i], results[i])
                 if progress is not None:
                     progress(done, len(jobs))
             quiet_close(client)
