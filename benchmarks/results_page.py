@@ -15,6 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
+from interkey.evaluation.published import display_name
 from interkey.fileio import atomic_write_text
 
 HEAD = """# Results
@@ -91,14 +92,6 @@ def sim_section(folder: Path) -> str:
     )
 
 
-NAMES = {
-    "interkey": "InterKey",
-    "scan-context": "Scan Context",
-    "brisk": "BRISK",
-    "osm-context": "OSM Context",
-}
-
-
 def _pm(avg: dict, key: str) -> str:
     """``avg[key]`` as a percentage, with ``± std`` over the seeds where there are several."""
     value, std = avg.get(key), avg.get(f"{key}_std")
@@ -120,7 +113,7 @@ def headline_table(folder: Path) -> str:
         a = v["average"]
         queries = f"{a['queries']:.0f}" if a.get("queries") else "–"
         cells = [_pm(a, "recall_top1"), _pm(a, "recall_top10"), _pm(a, "recall_2m"), _pm(a, "recall_5m")]
-        rows.append(f"| {NAMES.get(m, m)} | {' | '.join(cells)} | {queries} |")
+        rows.append(f"| {display_name(m)} | {' | '.join(cells)} | {queries} |")
     return "\n".join(rows)
 
 
