@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test demo lint bench reproduce-osm-context fuzz catalogue clean
+.PHONY: setup test demo lint bench reproduce-osm-context fuzz catalogue clean segmenter
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,12 @@ bench: $(STAMP)
 # OSM Context reproduced from its authors' released real-scan descriptors (needs ../shared/data).
 reproduce-osm-context: $(STAMP)
 	$(BIN)/python -m benchmarks.reproduce_osm_context --sequences 06,07,00,02,05,08
+
+# The shipped segmentation model, retrained on the labelled real KITTI scans of ../shared/data
+# (a few minutes on 2 cores); then its leave-one-sequence-out evaluation: docs/studies/segmenter.md.
+segmenter: $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[segment]'
+	nice -n 10 $(BIN)/python -m interkey.segment.train --data ../shared/data/real_kitti/sequences
 
 # The readers' fuzzers at FUZZ times the budget of `make test`, randomly seeded, with the number
 # of examples each reader got (hypothesis statistics); see docs/reliability.md.

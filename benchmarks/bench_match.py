@@ -2,7 +2,8 @@
 database, opened from its (memory-mapped) file, one thread unless said.
 
 Prints ``key: value`` lines: ``read_ms`` (one pass over the stored descriptor array, the limit),
-``query_ms`` (``Matcher.query`` top-10, one orientation), ``query_4_orientations_ms`` (four query
+``query_ms`` (``Matcher.query`` top-10, one orientation), ``query_over_read`` (the two timed in
+turn, so that the ratio is of one load), ``query_4_orientations_ms`` (four query
 keypoints in one pass), ``prior_1km_ms`` (a 1 km prior), ``faiss_ms`` (faiss ``IndexBinaryFlat``,
 k = 10), ``scan_context_ms`` (its ring-key two-stage search, 50 candidates) and
 ``scan_context_exhaustive_ms`` (every shift of every keypoint), and more; medians over repeated
@@ -17,6 +18,7 @@ import argparse
 import dataclasses
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -86,6 +88,19 @@ def main() -> None:
         matcher = Matcher(db)
         q = rng.integers(0, 256, (4, db.nbytes), dtype=np.uint8)
         print(f"query_ms: {median_ms(lambda: matcher.query(q[0], top_n=10), reps):.3f}")
+        # The ratio side by side: a read and a query in turn, so that both meet the same load.
+        read_t, query_t = [], []
+        for _ in range(reps):
+            for fn, into in (
+                (lambda: _read_pass(blocks), read_t),
+                (lambda: matcher.query(q[0], top_n=10), query_t),
+            ):
+                t = time.perf_counter()
+                fn()
+                into.append(time.perf_counter() - t)
+        ratio = statistics.median(query_t) / statistics.median(read_t)
+        print(f"query_over_read: {ratio:.2f} (interleaved, read {1e3 * statistics.median(read_t):.3f} ms, "
+              f"query {1e3 * statistics.median(query_t):.3f} ms)")  # fmt: skip
         four = median_ms(lambda: matcher.query_keypoints(q, top_n=10), reps)
         print(f"query_4_orientations_ms: {four:.3f}")
         near = median_ms(

@@ -15,7 +15,11 @@ and not timed).
     python -m benchmarks.bench_pipeline [--length 1500] [--seed 0] [--yaw-search DEG] [--shift M]
         [--no-verify]
 
-Prints the median and the 90th percentile of each stage and of their sum, and the machine.
+Prints the median and the 90th percentile of each stage and of their sum, and the machine; then
+one ``stage_ms: <stage> <median>`` line per stage and for the total, for scripts to read (the
+stages as the issue names them: ``imprints`` is the table's ``imprint``, ``match`` its ``query``;
+``recentre``, the imprints re-made around a far detection, is part of detection and has its own
+line).
 """
 
 from __future__ import annotations
@@ -23,14 +27,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import platform
 import time
 from collections.abc import Callable
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
+# One core: set before numpy, OpenCV and numba start their thread pools.
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
 import numpy as np
 
+from benchmarks.bench_sim import machine
 from interkey.config import Config
 from interkey.database.ikdb import build_database
 from interkey.datasets.sim import SimulatedSequence
@@ -71,6 +81,10 @@ class _Recorded:
         return self._scans[int(k)]
 
 
+_STAGE_NAMES = {"imprint": "imprints", "query": "match"}
+"""The issue's names of the table's stages, for the ``stage_ms`` lines."""
+
+
 def _timed(fn: Callable[[], object], into: list[float]) -> object:
     t = time.perf_counter()
     out = fn()
@@ -90,7 +104,6 @@ def main() -> None:
     )
     ap.add_argument("--no-verify", action="store_true", help="match.verify_geometry off")
     args = ap.parse_args()
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     import cv2
 
     cv2.setNumThreads(1)
@@ -158,7 +171,7 @@ def main() -> None:
 
             _timed(registered, stages["register"])
         totals.append(sum(v[-1] for k, v in stages.items() if len(v) > before[k]))
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one thread used")
+    print(f"machine: {machine()}, one thread used")
     print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")
     print(f"orientation refinement: {cfg.match.yaw_search_deg:g} degrees, {len(turns)} turns per orientation")
     print(f"offset search: {cfg.match.building_shift_m:g} m, {len(shifts)} building shifts per description")
@@ -170,6 +183,10 @@ def main() -> None:
         if v:
             print(f"{k:<12}{np.median(v):>11.1f}{np.percentile(v, 90):>9.1f}{len(v):>6}")
     print(f"{'total':<12}{np.median(totals):>11.1f}{np.percentile(totals, 90):>9.1f}{len(totals):>6}")
+    for k, v in stages.items():
+        if v:
+            print(f"stage_ms: {_STAGE_NAMES.get(k, k)} {np.median(v):.1f}")
+    print(f"stage_ms: total {np.median(totals):.1f}")
     if verifier is not None and cfg.match.landmark_memory and remembered:
         # The landmark memory reads every query of the drive at once (landmark_memory.remember):
         # its time per verified query, not in the stages or the total above.

@@ -113,6 +113,14 @@ class World:
         assert code == 0, f"the catalogue's run folder could not be written (exit {code})"
         return out
 
+    @cached_property
+    def region(self) -> Path:
+        """A 2 x 2 region of towns (about 100 intersections): a tiled build with workers of some
+        seconds, for the signal rows. Outside ``shared``: written only when a signal row runs."""
+        from interkey.sim.region import write_region
+
+        return write_region(self.root / "region.osm.pbf", (2, 2), 0)
+
     def prepare(self) -> None:
         """Write every shared input (so that the snapshot before a case covers them)."""
         for name in ("roads", "osm", "db", "db1", "config", "sequence", "run"):
@@ -1279,6 +1287,349 @@ CASES: list[Case] = [
 
 
 # ---------------------------------------------------------------------------------------------
+# Issue 37: bounds, geography, the tiled build's warnings, unrelated maps (rows 92-)
+# ---------------------------------------------------------------------------------------------
+
+
+def _yaml_text_bomb() -> str:
+    """A 147 kB YAML whose aliases stay under the 10 000-value budget (7000 of them) but repeat a
+    126 kB string into 880 MB of text."""
+    return f"a: &a {'x' * 126_000}\nmatch: [" + ",".join(["*a"] * 7000) + "]\n"
+
+
+def _big_yaml_list(f: Path) -> Path:
+    """A 50 MB YAML list (what took 140 s and 2.7 GB before it was refused)."""
+    path = f / "big.yaml"
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("match:\n")
+        chunk = "- 1\n" * 250_000
+        for _ in range(50):
+            fh.write(chunk)
+    return path
+
+
+def _roads_geojson(lonlat: list[tuple[float, float]], **extra: object) -> str:
+    """A GeoJSON of a plus-shaped junction per position (lon, lat): four 60 m arms."""
+    feats = []
+    for lon, lat in lonlat:
+        d_lat, d_lon = 0.00054, 0.00054 / max(np.cos(np.radians(lat)), 1e-3)
+        c = (lon, lat)  # shared by both lines: the junction node
+        arms = [(lon - d_lon, lat), c, (lon + d_lon, lat)], [(lon, lat - d_lat), c, (lon, lat + d_lat)]
+        feats += [_line([list(map(float, p)) for p in arm], highway="residential", name="A") for arm in arms]
+    return json.dumps({"type": "FeatureCollection", "features": feats, **extra})
+
+
+def _plus_osm_with(edit: Callable[[str], str]) -> str:
+    text = osm_xml(PLUS_NODES, PLUS_WAYS, PLUS_RELATIONS)
+    edited = edit(text)
+    assert edited != text
+    return edited
+
+
+def _lat_91(text: str) -> str:
+    """Node 14 (end of the footway 104) at latitude 91: a location pyosmium takes as missing."""
+    import re
+
+    return re.sub(r'(<node id="14" [^>]*lat=")[^"]*"', r'\g<1>91"', text)
+
+
+def _node_twice(text: str) -> str:
+    """Node 13 given a second time, elsewhere (a concatenated or hand-edited XML file)."""
+    again = '<node id="13" version="1" timestamp="2020-01-01T00:00:00Z" lat="49.1" lon="8.5"/>\n'
+    return text.replace('<node id="14"', again + '<node id="14"', 1)
+
+
+def _far_map(w: World, f: Path) -> Path:
+    """The shared GeoJSON map moved 1 degree north (111 km): a map of somewhere else."""
+    out = None
+    for src in (w.roads, w.roads.with_name(w.roads.name.replace("_roads", "_buildings"))):
+        data = json.loads(src.read_text())
+        for feat in data["features"]:
+            geom = feat.get("geometry") or {}
+            geom["coordinates"] = _moved(geom.get("coordinates"))
+        dst = f / src.name.replace("tiny", "far")
+        dst.write_text(json.dumps(data))
+        out = out or dst
+    assert out is not None
+    return out
+
+
+def _moved(c: object) -> object:
+    if isinstance(c, list) and c and isinstance(c[0], (int, float)):
+        return [c[0], c[1] + 1.0, *c[2:]]
+    return [_moved(v) for v in c] if isinstance(c, list) else c
+
+
+def _far_db(w: World, f: Path) -> Path:
+    from interkey.config import Config
+    from interkey.database.ikdb import build_database
+    from interkey.osm.read import read_map
+
+    path = f / "far.ikdb"
+    build_database(read_map(_far_map(w, f)), Config()).save(path)
+    return path
+
+
+def _off_map_run(w: World, f: Path) -> list[object]:
+    """The shared run as if localized on a database of another map: its one query matched to an
+    intersection of that map (what such a database gives, with confidence)."""
+    from interkey.database.ikdb import load_database
+
+    far = _far_db(w, f)
+    db = load_database(far)
+
+    def edit(run: Path) -> None:
+        meta = json.loads((run / "run.json").read_text())
+        meta.update(database=str(far), projection=db.projection.to_dict())
+        (run / "run.json").write_text(json.dumps(meta))
+        lines = (run / "queries.jsonl").read_text().splitlines()
+        first = json.loads(lines[0])
+        x, y = (float(v) for v in db.xy[0])
+        cand = {"rank": 1, "index": 0, "node_id": int(db.node_id[0]), "distance": 12}
+        cand.update(x=x, y=y, yaw=0.0, fit=None)
+        first.update(detected_L=[0.0, 0.0], refined_L=[0.0, 0.0], yaw_L=0.0, candidates=[cand])
+        (run / "queries.jsonl").write_text("\n".join([json.dumps(first), *lines[1:]]) + "\n")
+
+    return _evaluate(w, f, run=_run_copy(w, f, edit))
+
+
+def _odd_scans(n: int) -> Callable[[Path], None]:
+    """The first ``n`` scans replaced by a FIFO, a folder and a symlink loop, in turn."""
+
+    def edit(seq: Path) -> None:
+        velodyne = seq / "velodyne"
+        for k, scan in enumerate(sorted(velodyne.glob("*.bin"))[:n]):
+            scan.unlink()
+            if k % 3 == 0:
+                os.mkfifo(scan)
+            elif k % 3 == 1:
+                scan.mkdir()
+            else:
+                os.symlink(scan.name, scan)  # a link to itself: a loop
+
+    return edit
+
+
+CASES += [
+    # -- bounds ------------------------------------------------------------------------------------
+    Case(
+        "config-imprint-pixels",
+        "config dump",
+        "`image.size_m: 1000` with `resolution: 0.01` (10^10 pixels per imprint) *(issue 37)*",
+        "refused before anything is allocated, naming the keys and the bound",
+        lambda w, f: [
+            "config",
+            "dump",
+            "--config",
+            _text(f, "c.yaml", "image: {size_m: 1000, resolution: 0.01}\n"),
+        ],
+        "asks for 100000 x 100000 = 1e+10 pixels per imprint, above the bound of 4e+07",
+    ),
+    Case(
+        "config-alias-text-bomb",
+        "config dump",
+        "147 kB YAML whose 7000 aliases repeat a 126 kB string (880 MB of text) *(issue 37)*",
+        "refused before construction, at once",
+        lambda w, f: ["config", "dump", "--config", _text(f, "t.yaml", _yaml_text_bomb())],
+        "refused: the YAML expands to more than 1000000 characters of text",
+    ),
+    Case(
+        "config-50mb-list",
+        "config dump",
+        "a 50 MB YAML list *(issue 37)*",
+        "refused before parsing (1 MB read)",
+        lambda w, f: ["config", "dump", "--config", _big_yaml_list(f)],
+        "refused: a config file of more than 1000000 bytes",
+    ),
+    Case(
+        "config-duplicate-key",
+        "localize",
+        "a config that gives `match` twice *(issue 37)*",
+        "refused naming the key and both lines",
+        lambda w, f: _localize(
+            w,
+            f,
+            config=_text(f, "d.yaml", "match: {ratio: 1.0}\nkeyframes: {window: 3}\nmatch: {top_n: 3}\n"),
+        ),
+        "gives the key 'match' twice (lines 1 and 3)",
+    ),
+    Case(
+        "sim-length-inf",
+        "sim",
+        "`sim --length inf` *(issue 37)*",
+        "refused before the map is read",
+        lambda w, f: ["sim", w.roads, "-o", f / "seq", "--length", "inf"],
+        "--length: inf m is not a drive length within (0, 20000] metres",
+    ),
+    Case(
+        "sim-length-1e9",
+        "sim",
+        "`sim --length 1e9` *(issue 37)*",
+        "refused before the map is read",
+        lambda w, f: ["sim", w.roads, "-o", f / "seq", "--length", "1e9"],
+        "is not a drive length within (0, 20000] metres",
+    ),
+    Case(
+        "town-tiles-huge",
+        "town",
+        "`town --tiles 100000x100000` *(issue 37)*",
+        "refused before any town is generated",
+        lambda w, f: ["town", "--tiles", "100000x100000", "-o", f / "r.osm.pbf"],
+        "--tiles: 100000x100000 = 10000000000 towns, above the bound of 10000",
+    ),
+    Case(
+        "build-db-workers-10000",
+        "build-db",
+        "`build-db --workers 10000` *(issue 37)*",
+        "refused before the map is read, naming the cores",
+        lambda w, f: ["build-db", w.roads, "-o", f / "db.ikdb", "--workers", "10000"],
+        "--workers: 10000 worker processes is more than 4 x the",
+    ),
+    Case(
+        "calibrate-workers-10000",
+        "calibrate-thresholds",
+        "`calibrate-thresholds --workers 10000` *(issue 37)*",
+        "refused before any drive",
+        lambda w, f: ["calibrate-thresholds", "--workers", "10000"],
+        "--workers: 10000 worker processes is more than 4 x the",
+    ),
+    Case(
+        "build-db-scheduler-garbage",
+        "build-db",
+        "`build-db --scheduler garbage` *(issue 37)*",
+        "refused before the map is read",
+        lambda w, f: ["build-db", w.roads, "-o", f / "db.ikdb", "--scheduler", "garbage"],
+        "--scheduler: 'garbage' is not a scheduler address such as tcp://head:8786",
+    ),
+    Case(
+        "build-db-scheduler-unreachable",
+        "build-db",
+        "`build-db --scheduler tcp://127.0.0.1:1` (no scheduler there) *(issue 37)*",
+        "one line, no Dask traceback",
+        lambda w, f: ["build-db", w.roads, "-o", f / "db.ikdb", "--scheduler", "tcp://127.0.0.1:1"],
+        "--scheduler tcp://127.0.0.1:1: cannot connect",
+    ),
+    # -- geography ---------------------------------------------------------------------------------
+    Case(
+        "geojson-antimeridian",
+        "build-db",
+        "a map across the antimeridian (junctions at 179.999 and -179.999) *(issue 37)*",
+        "refused, naming the longitudes",
+        _build_db("fiji_roads.geojson", _roads_geojson([(179.999, -17.0), (-179.999, -17.0)])),
+        "the map crosses the antimeridian",
+    ),
+    Case(
+        "geojson-antimeridian-imprints",
+        "imprints",
+        "the same map, through the direct reader *(issue 37)*",
+        "the same refusal",
+        lambda w, f: [
+            "imprints",
+            _text(f, "fiji_roads.geojson", _roads_geojson([(179.999, -17.0), (-179.999, -17.0)])),
+            "-o",
+            f / "imp",
+        ],
+        "the map crosses the antimeridian",
+    ),
+    Case(
+        "geojson-continent",
+        "build-db",
+        "a map from 8 to 20 degrees east at 49 north (875 km) *(issue 37)*",
+        "refused, naming the width and the bound",
+        _build_db("wide_roads.geojson", _roads_geojson([(8.0, 49.0), (20.0, 49.0)])),
+        "km wide east-west",
+    ),
+    Case(
+        "geojson-crs-3857",
+        "build-db",
+        "GeoJSON whose `crs` member names EPSG:3857 *(issue 37)*",
+        "refused: coordinates are read as WGS84 only",
+        _build_db(
+            "m_roads.geojson",
+            _roads_geojson([(8.4, 49.0)], crs={"type": "name", "properties": {"name": "EPSG:3857"}}),
+        ),
+        "its 'crs' member names 'EPSG:3857'",
+    ),
+    Case(
+        "osm-lat-91-tiled",
+        "build-db",
+        'OSM node with `lat="91"` through the tiled build *(issue 37)*',
+        "built; the direct reader's warning",
+        _build_db("p91.osm", _plus_osm_with(_lat_91)),
+        "1 way nodes have no location in the extract",
+        code=0,
+        warning=True,
+    ),
+    Case(
+        "osm-node-twice",
+        "build-db",
+        "OSM XML giving node 13 twice, at two places *(issue 37)*",
+        "built; a warning naming the id",
+        _build_db("p2.osm", _plus_osm_with(_node_twice)),
+        "node id 13 is given more than once",
+        code=0,
+        warning=True,
+    ),
+    Case(
+        "buildings-file-empty",
+        "build-db",
+        "`--buildings` a file with no buildings *(issue 37)*",
+        "built; a warning naming the file",
+        lambda w, f: [
+            "build-db",
+            w.roads,
+            "--buildings",
+            _text(f, "none.geojson", _geojson([])),
+            "-o",
+            f / "db.ikdb",
+        ],
+        "none.geojson holds no building polygons",
+        code=0,
+        warning=True,
+    ),
+    # -- sequences and maps that do not belong together ---------------------------------------------
+    Case(
+        "scans-not-files",
+        "localize",
+        "scan entries that are a FIFO, a folder and a symlink loop *(issue 37)*",
+        "a run; one warning naming the first and the count",
+        _seq_with(_odd_scans(3)),
+        "3 scan entries are no scan files",
+        code=0,
+        warning=True,
+    ),
+    Case(
+        "scans-all-not-files",
+        "localize",
+        "every scan entry a FIFO, a folder or a symlink loop *(issue 37)*",
+        "one error line saying what they are",
+        _seq_with(_odd_scans(N_FRAMES)),
+        "none of the 8 frames has a scan (8 scan entries are no scan files",
+    ),
+    Case(
+        "localize-unrelated-map",
+        "localize",
+        "a database of a map 111 km away from the georeferenced drive *(issue 37)*",
+        "a run, with a warning that the drive is not on the map",
+        lambda w, f: _localize(w, f, db=_far_db(w, f)),
+        "its georeference puts the drive's start 111.2 km from the map",
+        code=0,
+        warning=True,
+    ),
+    Case(
+        "evaluate-unrelated-map",
+        "evaluate",
+        "a run matched against a database of another map *(issue 37)*",
+        "a report, with a warning: 0 near queries, the drive not on the map",
+        _off_map_run,
+        "none of the 1 queries lies within 5 m of a map intersection, and the drive comes no nearer",
+        code=0,
+        warning=True,
+    ),
+]
+
+
+# ---------------------------------------------------------------------------------------------
 # Checking one case
 # ---------------------------------------------------------------------------------------------
 
@@ -1391,6 +1742,94 @@ def sigterm_during_sim(w: World, f: Path) -> Outcome:
     return Outcome(proc.returncode, err, problems)
 
 
+def _session(sid: int) -> list[int]:
+    """The pids of the processes of session ``sid`` (Linux /proc; [] elsewhere)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        fields = text[text.rfind(")") + 2 :].split()
+        if len(fields) > 3 and fields[3] == str(sid):
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _workers_up(pid: int) -> bool:
+    """Whether ``pid`` has two Dask worker processes (multiprocessing's spawned children)."""
+    n = 0
+    for p in _session(pid):
+        try:
+            if b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes():
+                n += 1
+        except OSError:
+            pass
+    return n >= 2
+
+
+def signal_during_tiled_build(w: World, f: Path, sig: int) -> Outcome:
+    """``sig`` to the whole process group of ``build-db --workers 2`` while its workers describe
+    the tiles (a Ctrl-C in a terminal reaches every process of the group): one line, exit 128 +
+    sig, no spill folder, no output, no process of the build left. SIGKILL (nothing can be
+    caught): the spill folder stays, and the next build removes it with one warning."""
+    exe = Path(sys.executable).with_name("interkey")
+    f.mkdir(parents=True)
+    cmd = [str(exe), "build-db", str(w.region), "-o", str(f / "db.ikdb"), "--workers", "2"]
+    proc = subprocess.Popen(
+        [*cmd, "--work-dir", str(f)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=default_sigint,
+    )
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None and not _workers_up(proc.pid):
+        time.sleep(0.05)
+    time.sleep(1.5)  # the cluster handed over: its workers ignore the group's signals from here
+    running = proc.poll() is None
+    os.killpg(proc.pid, sig)
+    _, err = proc.communicate(timeout=120)
+    problems = [] if running else ["the build finished before the signal"]
+    expected = {
+        signal.SIGINT: "interrupted",
+        signal.SIGHUP: "terminated (hang-up)",
+        signal.SIGTERM: "terminated",
+    }
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    if sig == signal.SIGKILL:
+        if proc.returncode != -signal.SIGKILL:
+            problems.append(f"exit {proc.returncode}, expected -9")
+    else:
+        if proc.returncode != 128 + sig:
+            problems.append(f"exit {proc.returncode}, expected {128 + sig}")
+        if lines != [expected[sig]]:
+            problems.append(f"stderr {lines[:4]}, expected [{expected[sig]!r}]")
+    for _ in range(100):  # the workers end once their parent has gone
+        if not _session(proc.pid):
+            break
+        time.sleep(0.1)
+    else:
+        problems.append(f"processes of the build left: {_session(proc.pid)}")
+    spills = sorted(f.glob(".interkey-tiles-*"))
+    if (f / "db.ikdb").exists():
+        problems.append("the database was written")
+    if sig != signal.SIGKILL:
+        problems += [f"left behind: {p.name}" for p in spills]
+        return Outcome(proc.returncode, err, problems)
+    if len(spills) != 1:
+        return Outcome(proc.returncode, err, [*problems, f"spill folders after SIGKILL: {spills}"])
+    # The next build (of another map, into the same folder) finds the dead build's folder.
+    code, err2 = run_script(["build-db", w.roads, "-o", f / "next.ikdb", "--work-dir", f], cwd=f)
+    said = [ln for ln in err2.splitlines() if ln.startswith("warning: removed")]
+    if code != 0 or len(said) != 1 or spills[0].name not in said[0] or "no longer runs" not in said[0]:
+        problems.append(f"the next build: exit {code}, {said or err2.splitlines()[:3]}")
+    if spills[0].exists():
+        problems.append(f"{spills[0].name} not removed by the next build")
+    return Outcome(code, err2, problems)
+
+
 def _mapped(pid: int, marker: str, argv_tail: bytes) -> bool:
     """Whether process ``pid`` runs the command (between fork and exec it is still a copy of
     this process, whose maps hold everything) and has ``marker`` mapped."""
@@ -1483,17 +1922,26 @@ def main() -> int:
                 )
             )
             print(f"{case.row:32s} {rows[-1][1]:28s} {rows[-1][2]}", flush=True)
-        for name, outcome in (
-            ("sigterm-during-sim", sigterm_during_sim(world, root / "sigterm")),
-            ("sigint-at-startup", sigint_at_startup()),
-        ):
+        signal_rows = (
+            ("sigterm-during-sim", lambda: sigterm_during_sim(world, root / "sigterm")),
+            ("sigint-at-startup", sigint_at_startup),
+            *(
+                (
+                    f"{s.name.lower()}-during-tiled-build",
+                    lambda s=s: signal_during_tiled_build(world, root / s.name, s),
+                )
+                for s in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM, signal.SIGKILL)
+            ),
+        )
+        for name, run_row in signal_rows:
+            outcome = run_row()
             failed += bool(outcome.problems)
             verdict = "ok" if not outcome.problems else f"FAIL: {outcome.problems}"
             print(f"{name:32s} exit {outcome.code:<23d} {verdict}", flush=True)
     finally:
         release_holders()
         shutil.rmtree(root, ignore_errors=True)
-    print(f"{len(CASES) + 2} cases, {failed} failed")
+    print(f"{len(CASES) + len(signal_rows)} cases, {failed} failed")
     return 1 if failed else 0
 
 

@@ -146,3 +146,34 @@ def test_localize_is_the_function_after_the_pipeline_is_imported() -> None:
     )
     subprocess.run([sys.executable, "-c", code], check=True)
     assert interkey.localize is interkey.api.localize
+
+
+def test_the_streamed_run_is_detect_then_match(
+    example: dict[str, object], town_drive: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """localize matches each window's site as it is detected and keeps it without its imprints
+    (bounded memory, benchmarks/bench_memory.py): the records are those of detecting every
+    window first and matching them after, as the evaluation does."""
+    from interkey.matching.match import Matcher
+    from interkey.matching.verify import verifier_for
+    from interkey.pipeline import map_geometry
+    from interkey.query import detect_queries, match_queries, without_imprints
+
+    monkeypatch.chdir(town_drive)  # the example's paths are relative to it
+    result, seq, db = example["result"], example["seq"], example["db"]
+    cfg = Config()
+    matcher = Matcher(db, cfg)  # type: ignore[arg-type]
+    verifier = verifier_for(matcher.method, map_geometry(None, db, cfg), cfg)  # type: ignore[arg-type]
+    sites = detect_queries(seq, cfg)  # type: ignore[arg-type]
+    records = match_queries(sites, matcher, cfg.match, verifier=verifier, odometry=seq.odometry)  # type: ignore[attr-defined]
+    assert len(records) == len(result.queries)  # type: ignore[attr-defined]
+    for a, b in zip(records, result.queries, strict=True):  # type: ignore[attr-defined]
+        assert (a.index, a.accepted, a.reason, a.symmetric) == (b.index, b.accepted, b.reason, b.symmetric)
+        assert [(c.index, c.distance, c.fit) for c in a.candidates] == [
+            (c.index, c.distance, c.fit) for c in b.candidates
+        ]
+        assert (a.T_G_Lc is None) == (b.T_G_Lc is None)
+        if a.T_G_Lc is not None:
+            assert (a.T_G_Lc.x, a.T_G_Lc.y, a.T_G_Lc.yaw) == (b.T_G_Lc.x, b.T_G_Lc.y, b.T_G_Lc.yaw)
+    slim = without_imprints(next(qs for qs in sites if qs.site is not None))
+    assert slim.site is not None and slim.site.road.size == slim.site.building.size == 0

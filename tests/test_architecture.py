@@ -19,12 +19,12 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "interkey"
 
 LAYERS: dict[int, tuple[str, ...]] = {
-    0: ("interkey", "errors"),
-    1: ("config", "geo", "progress", "fileio", "cluster"),
+    0: ("interkey", "errors", "signals"),
+    1: ("config", "geo", "progress", "fileio", "cluster", "bounds"),
     2: ("types",),
     3: ("formats",),
     4: ("osm", "lidar", "describe", "pose"),
-    5: ("baselines", "sim", "track"),
+    5: ("baselines", "sim", "track", "odometry", "segment"),
     6: ("methods", "datasets"),
     7: ("database",),
     8: ("matching",),
@@ -239,7 +239,7 @@ def test_the_package_reexports_the_api_lazily(graph):
 def test_import_resolution_on_known_modules(graph):
     # Relative, aliased and from-package imports resolve to the module they load.
     assert "interkey.formats.kitti" in graph["interkey.datasets.kitti"]
-    assert "interkey.formats.tum" in graph["interkey.datasets.odometry"]  # from ..formats import tum
+    assert "interkey.formats.tum" in graph["interkey.odometry.files"]  # from ..formats import tum
     assert "interkey.sim.world" in graph["interkey.datasets.sim"]
     assert "interkey.config" in graph["interkey.database.ikdb"]  # from .. import config as cfgmod
     assert "interkey.osm.imprint" in graph["interkey.database.ikdb"]  # imported inside a function

@@ -31,10 +31,10 @@ def _rot90(site, k: int = 1):
 
 
 def test_registry():
-    assert METHODS == ("interkey", "scan-context", "brisk")
+    assert METHODS == ("interkey", "scan-context", "brisk", "brisk-cv")
     sizes = {name: get_method(name, Config()).nbytes for name in METHODS}
-    assert sizes == {"interkey": 36, "scan-context": 60, "brisk": 64}
-    with pytest.raises(InterkeyError, match="interkey, scan-context, brisk"):
+    assert sizes == {"interkey": 36, "scan-context": 60, "brisk": 64, "brisk-cv": 64}
+    with pytest.raises(InterkeyError, match="interkey, scan-context, brisk, brisk-cv"):
         get_method("orb", Config())
 
 

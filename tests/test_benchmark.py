@@ -25,7 +25,7 @@ def test_benchmark_one_sequence(shared_data: Path, tmp_path: Path) -> None:
     out = tmp_path / "bench"
     assert run_cli(["benchmark", "--data", shared_data, "--sequences", "07", "--out", out]) == 0
     results = json.loads((out / "results.json").read_text())
-    assert set(results["methods"]) == {"interkey", "scan-context", "brisk", "osm-context"}
+    assert set(results["methods"]) == {"interkey", "scan-context", "brisk", "brisk-cv", "osm-context"}
     osm = results["methods"].pop("osm-context")["sequences"]["07"]
     # OSM Context localizes the same keyframes by their scans: no intersection queries, every frame
     # carried from its latest keyframe (frame 0 is one).
@@ -44,11 +44,13 @@ def test_benchmark_one_sequence(shared_data: Path, tmp_path: Path) -> None:
     match = Config().match
     thresholds = {m: v["threshold"] for m, v in results["methods"].items()}
     assert thresholds == {
-        "interkey": 50, "scan-context": match.scan_context_threshold, "brisk": match.brisk_threshold
+        "interkey": 50, "scan-context": match.scan_context_threshold, "brisk": match.brisk_threshold,
+        "brisk-cv": match.brisk_cv_threshold,
     }  # fmt: skip
     assert results["methods"]["interkey"]["descriptor_bits"] == 288
     assert results["methods"]["scan-context"]["descriptor_bits"] == 480
     assert results["methods"]["brisk"]["descriptor_bits"] == 512
+    assert results["methods"]["brisk-cv"]["descriptor_bits"] == 512
     assert results["meta"]["seeds"] == [0]
     assert results["data"]["07"]["intersections"] == 39  # the KITTI 00/07 map: 39 with either preset
     assert abs(results["data"]["07"]["distance_km"] - 0.69) < 0.03  # Table I: 0.69 km

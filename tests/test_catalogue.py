@@ -127,3 +127,17 @@ def test_two_writers_of_one_folder_race_cleanly(world: World, tmp_path: Path) ->
             assert "is being written by another interkey process (pid" in err
     assert json.loads((out / "run.json").read_text())["frames"] == 8
     assert not [p for p in tmp_path.iterdir() if p.name != "run"], os.listdir(tmp_path)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to see the build's processes")
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+def test_a_signal_to_the_group_during_a_tiled_build(world: World, tmp_path: Path, sig: str) -> None:
+    """Ctrl-C to the process group of `build-db --workers 2` while the workers describe tiles: one
+    line, exit 130, no spill folder, no worker left (issue 37: 65 lines of worker tracebacks
+    before). SIGKILL: the spill folder stays, and the next build removes it with one warning."""
+    import signal
+
+    from catalogue import signal_during_tiled_build
+
+    outcome = signal_during_tiled_build(world, tmp_path / sig, getattr(signal, sig))
+    assert not outcome.problems, outcome.problems

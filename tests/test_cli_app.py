@@ -131,7 +131,10 @@ def test_a_missing_odometry_file_is_named_as_the_command_lines_option(
     base = ["localize", "--method", "osm-context", "--sequence", seq, "-o", tmp_path / "run"]
     code, _, err = run_cli_capture(base, capsys)
     assert code == 2
-    assert "pass --odometry PATH (KITTI or TUM format) or --odometry ground-truth to use" in err
+    assert (
+        "pass --odometry PATH (KITTI or TUM format), --odometry kiss-icp to compute it from the scans" in err
+    )
+    assert "or --odometry ground-truth to use" in err
     code, _, err2 = run_cli_capture([*base, "--odometry", "ground-truth"], capsys)
     assert code == 2 and "--odometry ground-truth asked for, but the sequence has no poses.txt" in err2
     assert not re.search(r"\b[a-z_]+=(PATH|')", err + err2)

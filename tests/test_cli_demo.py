@@ -24,7 +24,7 @@ def test_demo_short_drive(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatc
     lines = stdout.splitlines()
     assert max(len(line) for line in lines) <= 100, max(lines, key=len)
     results = json.loads((out / "report" / "results.json").read_text())
-    assert set(results["methods"]) == {"interkey", "scan-context", "brisk"}
+    assert set(results["methods"]) == {"interkey", "scan-context", "brisk", "brisk-cv"}
     assert results["config"]["sim"]["seed"] == 1
     ((name, ours),) = results["methods"]["interkey"]["sequences"].items()
 

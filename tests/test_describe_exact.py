@@ -16,7 +16,7 @@ from scipy import ndimage
 from interkey.config import Config
 from interkey.describe import describe_mitigated, describe_shifted, mitigate_site
 from interkey.describe.mitigate import _EIGHT, Branch, find_branches, pixel_shift
-from interkey.describe.pattern import interkey_cells_per_ring, polar_cells_turned
+from interkey.describe.pattern import interkey_cells_per_ring, polar_cells_turned, set_pixel_offsets
 from interkey.geo import RIM_PX, metric_to_pixel, pixel_centres_to_metric, pixel_to_metric
 from interkey.lidar.imprint import branch_points, centreline, road_surface
 from interkey.matching.match import building_shifts, yaw_turns
@@ -196,17 +196,17 @@ def test_compiled_polar_cells_are_numpys() -> None:
             assert np.array_equal(got, _plain_polar_cells_turned(off, 40.0, cells, orient, centred))
 
 
-@pytest.mark.parametrize(
-    ("angles", "kwargs"),
-    [
-        (np.radians([5, 115, 230]), {}),  # three-way, default buildings
-        (np.radians([0, 90, 180, 270]), {"junction_m": (2.0, -1.5), "rotation_rad": 0.3}),  # symmetric
-        (np.radians([10, 100, 200]), {"buildings": None}),  # no buildings at all
-        (np.radians([0, 60]), {"bend_m": 6.0, "modality": "lidar"}),
-        (np.radians([0, 120, 240]), {"junction_m": (50.0, 0.0)}),  # buildings at the image's edge
-        (np.radians([0]), {}),  # one branch: the description fails
-    ],
-)
+_SHIFT_CASES = [
+    (np.radians([5, 115, 230]), {}),  # three-way, default buildings
+    (np.radians([0, 90, 180, 270]), {"junction_m": (2.0, -1.5), "rotation_rad": 0.3}),  # symmetric
+    (np.radians([10, 100, 200]), {"buildings": None}),  # no buildings at all
+    (np.radians([0, 60]), {"bend_m": 6.0, "modality": "lidar"}),
+    (np.radians([0, 120, 240]), {"junction_m": (50.0, 0.0)}),  # buildings at the image's edge
+    (np.radians([0]), {}),  # one branch: the description fails
+]
+
+
+@pytest.mark.parametrize(("angles", "kwargs"), _SHIFT_CASES)
 def test_describe_shifted_is_over_shifts_bit_for_bit(angles, kwargs) -> None:
     """The offset search's InterKey path (the orientation and the road's cells once, each shift's
     buildings ORed in) gives exactly the keypoints of describing every shifted mitigation anew:
@@ -231,6 +231,41 @@ def test_describe_shifted_is_over_shifts_bit_for_bit(angles, kwargs) -> None:
         per = len(kps) // 9
         moved = any(not np.array_equal(kps[k].bits, kps[k + per].bits) for k in range(per))
         assert moved == bool(mit.building.any())
+
+
+@pytest.mark.parametrize(("angles", "kwargs"), _SHIFT_CASES)
+def test_scan_context_shifted_is_over_shifts_bit_for_bit(angles, kwargs) -> None:
+    """Scan Context's offset search shares the road's cells in the same way: every turn and shift
+    gives exactly the keypoints of describing every shifted mitigation anew, shift-major."""
+    from interkey.baselines import scan_context
+
+    cfg = Config()
+    sc = cfg.baselines
+    mit = mitigate_site(synthetic_site(angles, **kwargs), cfg.describe, reach_m=sc.scan_context_radius_m)
+    turns = yaw_turns(cfg.match)
+    for shifts in (building_shifts(cfg.match), NO_SHIFT, ((0.0, 0.0), (2.0, 0.0), (-1.0, 4.5))):
+        want = over_shifts(mit, shifts, lambda m: scan_context.describe_mitigated(m, sc, turns=turns))
+        got = scan_context.describe_mitigated(mit, sc, turns=turns, shifts=shifts)
+        assert (got.ok, got.reason, got.branches) == (want.ok, want.reason, want.branches)
+        assert len(got.keypoints) == len(want.keypoints)
+        for a, b in zip(got.keypoints, want.keypoints, strict=True):
+            assert np.array_equal(a.bits, b.bits)
+            assert (a.pose.x, a.pose.y, a.pose.yaw) == (b.pose.x, b.pose.y, b.pose.yaw)
+    if mit.ok:
+        # The compiled bits are the cell indices' of the plain encoder at every turn (the first
+        # shift is none: the combined imprint as it is).
+        offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, sc.scan_context_radius_m)
+        for kp, t in zip(got.keypoints, turns, strict=False):
+            assert np.array_equal(kp.bits, _plain_scan_context(offsets, sc, t))
+
+
+def _plain_scan_context(offsets: np.ndarray, sc, yaw: float) -> np.ndarray:
+    """Scan Context's packed bits from the cell indices (the reference of the compiled bits)."""
+    from interkey.baselines.scan_context import cells_per_ring
+    from interkey.describe.pattern import pack_cells, polar_cells
+
+    cells = cells_per_ring(sc)
+    return pack_cells(polar_cells(offsets, sc.scan_context_radius_m, cells, yaw), int(cells.sum()))
 
 
 def test_pixel_shift_rounds_to_whole_pixels_with_rows_running_down() -> None:

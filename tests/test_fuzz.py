@@ -531,3 +531,63 @@ def test_fuzz_raster_metadata(seeds: Seeds, data: st.DataObject) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     path = _write(folder, "metadata.json", raw)
     result_or_error(lambda: read_raster_info(seeds.root / "rasters", "00"), names=path)
+
+
+# -- issue 37: what the readers ask for, and where a map may lie ------------------------------------
+
+
+@budget(40)
+@given(
+    long=st.integers(0, 300_000),
+    repeats=st.integers(0, 12_000),
+    nested=st.booleans(),
+    keys=st.lists(st.sampled_from(["match", "image", "sim", "a", "b"]), min_size=1, max_size=4),
+)
+def test_fuzz_config_expansion_and_keys(
+    seeds: Seeds, long: int, repeats: int, nested: bool, keys: list[str]
+) -> None:
+    """YAML with an anchored string of any length repeated by any number of aliases (in a list,
+    or in lists of lists) and top-level keys that may repeat: a config, or one line; what is read
+    never holds more than the bounds' text and values, and a repeated key is always refused."""
+    from interkey.config import YAML_MAX_EXPANDED_CHARS, YAML_MAX_NODES, safe_yaml
+
+    aliases = ",".join(["*a"] * repeats)
+    body = f"[[{aliases}]]" if nested else f"[{aliases}]"
+    lines = [f"anchor: &a {'x' * long or 'x'}", f"list: {body}", *(f"{k}: 1" for k in keys)]
+    text = "\n".join(lines) + "\n"
+    data = result_or_error(lambda: safe_yaml(text, source="f.yaml"), names="f.yaml")
+    if data is None:
+        return
+    assert len(set(keys)) == len(keys), "a repeated key was read"
+    flat = data["list"][0] if nested else data["list"]
+    assert sum(len(v) for v in flat) + len(data["anchor"]) <= YAML_MAX_EXPANDED_CHARS
+    assert len(flat) <= YAML_MAX_NODES
+
+
+@budget(40)
+@given(
+    lat=st.floats(-89.0, 89.0),
+    lon=st.floats(-180.0, 180.0),
+    dlat=st.floats(0.0, 30.0),
+    dlon=st.floats(0.0, 360.0),
+)
+def test_fuzz_map_anywhere_on_the_globe(
+    seeds: Seeds, lat: float, lon: float, dlat: float, dlon: float
+) -> None:
+    """Two junctions anywhere (across the antimeridian, continents apart, near a pole): a map in
+    the projection's stated accuracy, or one line naming the file."""
+    from interkey.geo import MAP_MAX_HALF_WIDTH_M
+
+    lat2, lon2 = min(lat + dlat, 89.0), ((lon + dlon + 180.0) % 360.0) - 180.0
+    feats = []
+    for x, y in ((lon, lat), (lon2, lat2)):
+        d = 0.0005
+        for arm in ([[x - d, y], [x, y], [x + d, y]], [[x, y - d], [x, y], [x, y + d]]):
+            arm = [[max(-180.0, min(180.0, a)), max(-90.0, min(90.0, b))] for a, b in arm]
+            geom = {"type": "LineString", "coordinates": arm}
+            feats.append({"type": "Feature", "properties": {"highway": "residential"}, "geometry": geom})
+    path = seeds.root / "globe_roads.geojson"
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    data = result_or_error(lambda: read_map(path), names=path)
+    if data is not None:
+        assert np.abs(data.roads.xy[:, 0]).max() <= MAP_MAX_HALF_WIDTH_M * 1.01

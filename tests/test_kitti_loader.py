@@ -128,14 +128,15 @@ def test_predicted_labels_folder_name_and_lidar_frame_odometry(tmp_path):
 def test_tum_odometry_matched_by_timestamp(tmp_path):
     data = make_sequence(tmp_path / "s")
     odo = data["odo"]
-    # Shuffled, jittered stamps at 20 Hz with an extra pose between frames, and a comment.
+    # Stamps at 20 Hz with an extra pose between frames (which the frames' stamps give no weight
+    # in the interpolation by time), and a comment at the end.
     lines = ["# timestamp tx ty tz qx qy qz qw"]
     for k in range(N):
         q = matrix_to_quaternion(odo[k, :3, :3])
-        lines.append(" ".join(f"{v:.9f}" for v in (0.1 * k + 0.004, *odo[k, :3, 3], *q)))
+        lines.append(" ".join(f"{v:.9f}" for v in (0.1 * k, *odo[k, :3, 3], *q)))
         lines.append(f"{0.1 * k + 0.05:.9f} 99 99 99 0 0 0 1")
     tum = tmp_path / "lio.tum"
-    tum.write_text("\n".join(reversed(lines[1:])) + "\n" + lines[0] + "\n")
+    tum.write_text("\n".join(lines[1:]) + "\n" + lines[0] + "\n")
     seq = KittiSequence(tmp_path / "s", odometry=tum)
     np.testing.assert_allclose(seq.odometry, odo, atol=1e-6)
     assert seq.odometry_path == tum
@@ -150,7 +151,8 @@ def test_quaternion_convention():
 def test_tum_frames_without_a_pose_raise(tmp_path):
     make_sequence(tmp_path / "s")
     tum = tmp_path / "odo.txt"
-    tum.write_text("0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 1\n0.32 0 0 0 0 0 0 1\n")
+    # A gap of 1.4 s (wider than odometry.files.MAX_GAP_S) cannot be interpolated across.
+    tum.write_text("0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 1\n1.5 0 0 0 0 0 0 1\n")
     with pytest.raises(SequenceError, match=r"odo\.txt.*frame 2"):
         KittiSequence(tmp_path / "s", odometry=tum)
     tum.write_text("1300000000.0 0 0 0 0 0 0 1\n1300000000.1 0 0 0 0 0 0 1\n")

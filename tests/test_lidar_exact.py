@@ -377,3 +377,39 @@ def test_keyframe_points_gathered_by_rows_are_the_masked_points() -> None:
     assert np.array_equal(got.ground, thin_to_cells(xyz[near & np.isin(semantic, lc.veto_labels)], cell))
     assert np.array_equal(got.free_range, free)
     assert (got.finite, got.non_finite) == (n - 3, 3)
+
+
+def test_compiled_crossing_numbers_are_the_numpy_ones() -> None:
+    """The compiled crossing numbers against the eight numpy gathers they replaced, on random
+    sparse images, every pixel (set or not, at the image's edge too)."""
+    rng = np.random.default_rng(3)
+    for density in (0.05, 0.3, 0.7):
+        img = rng.random((37, 23)) < density
+        rows, cols = np.indices(img.shape).reshape(2, -1)
+        m_rows, m_cols = img.shape
+        ring = []
+        for dr, dc in ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1)):
+            r, c = rows + dr, cols + dc
+            inside = (r >= 0) & (r < m_rows) & (c >= 0) & (c < m_cols)
+            ring.append(np.where(inside, img[np.clip(r, 0, m_rows - 1), np.clip(c, 0, m_cols - 1)], False))
+        want = sum((~ring[i] & ring[(i + 1) % 8]).astype(np.int64) for i in range(8))
+        np.testing.assert_array_equal(crossing_numbers(img, rows, cols), want)
+        np.testing.assert_array_equal(crossing_numbers(img.astype(np.uint8), rows, cols), want)
+
+
+def test_compiled_thinning_to_cells_keeps_numpys_points() -> None:
+    """thin_to_cells' compiled cell keys against numpy's (the division in the points' own
+    precision, the last point of a cell kept), float32 and float64, points on cell edges too."""
+    rng = np.random.default_rng(4)
+    for dtype in (np.float32, np.float64):
+        pts = rng.uniform(-60.0, 60.0, (20000, 3)).astype(dtype)
+        pts[:500, :2] = np.round(pts[:500, :2] / 0.08) * 0.08  # on the cell edges
+        ix = np.floor(pts[:, 0] / 0.08).astype(np.int64)
+        iy = np.floor(pts[:, 1] / 0.08).astype(np.int64)
+        ix -= ix.min()
+        iy -= iy.min()
+        key = ix * (iy.max() + 1) + iy
+        owner = np.empty(int(key.max()) + 1, np.int64)
+        owner[key] = np.arange(len(key))
+        want = pts[owner[key] == np.arange(len(key))].astype(np.float32)
+        assert np.array_equal(thin_to_cells(pts, 0.08), want)

@@ -70,6 +70,51 @@ def test_sixty_variants_and_exact_ties() -> None:
     assert (np.diff(rows[dist == dist[0]]) > 0).all()
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_ring_bounded_scan_context_search_is_the_full_one(seed: int) -> None:
+    """The pruned search (rows by increasing ring-count bound, groups above the k-th distance
+    skipped) gives the full search's rows, distances and variants, ties included, over every
+    row and over a subset; the database holds shifted copies of the queries, so that some rows
+    rank near 0 and the pruning has something to prune."""
+    from interkey.baselines import scan_context
+    from interkey.config import BaselinesConfig
+    from interkey.database.search import segment_counts
+
+    rng = np.random.default_rng(seed)
+    sc = BaselinesConfig()
+    n, groups = int(rng.integers(1, 2 * BLOCK + 9)), int(rng.integers(1, 6))
+    bits = rng.integers(0, 256, (n, 60), dtype=np.uint8)
+    bits &= rng.integers(0, 256, (n, 60), dtype=np.uint8) & np.uint8(rng.choice([0xFF, 0x11]))  # sparse
+    descs = bits[rng.integers(0, n, groups)] ^ (rng.random((groups, 60)) < 0.02).astype(np.uint8)
+    copies = rng.integers(0, n, min(n, 50))
+    bits[copies] = [
+        scan_context.shifted(descs[i % groups], sc)[int(rng.integers(0, 60))] for i in range(len(copies))
+    ]
+    if seed % 2:
+        bits[rng.integers(0, n, n // 4)] = bits[0]  # equal rows: ties by row
+    lengths = np.full(sc.scan_context_rings, sc.scan_context_sectors)
+    index = SearchIndex.build(bits, rng.uniform(0, 3000, (n, 2)))
+    features = np.ascontiguousarray(segment_counts(bits, lengths)[index.perm])
+    variants = np.concatenate([scan_context.shifted(d, sc) for d in descs])
+    keys = segment_counts(descs, lengths)
+    for k in (1, 7, 40):
+        for got, want in zip(
+            index.topk_bounded(variants, k, 60, keys, features), index.topk(variants, k), strict=True
+        ):
+            np.testing.assert_array_equal(got, want)
+        for got, want in zip(
+            index.topk_bounded(variants, k, 60, keys, features), reference(bits, variants, k), strict=True
+        ):
+            np.testing.assert_array_equal(got, want)
+        subset = np.sort(rng.choice(n, max(1, n // 3), replace=False))
+        positions = index.physical(subset)
+        got = index.topk_bounded(variants, k, 60, keys, features, positions)
+        for g, w in zip(got, index.topk_rows(variants, k, positions), strict=True):
+            np.testing.assert_array_equal(g, w)
+    empty = index.topk_bounded(variants, 5, 60, keys, features, np.empty(0, np.int64))
+    assert all(len(a) == 0 for a in empty)
+
+
 def test_prior_reads_only_the_cells_of_its_circle() -> None:
     xy = np.array([[0.0, 0.0], [90.0, 0.0], [0.0, 101.0], [5000.0, 5000.0], [-70.0, -70.0]])
     bits = np.zeros((5, 4), dtype=np.uint8)
@@ -110,3 +155,17 @@ def test_ring_key_preselection() -> None:
     pos = nearest_features(features, q, 5, index.perm, positions=subset)
     rows = index.perm[subset]
     np.testing.assert_array_equal(index.perm[pos], rows[np.lexsort((rows, d[rows]))][:5])
+
+
+def test_bounded_search_with_groups_of_any_size_and_a_null_bound() -> None:
+    """Groups of a size that is no multiple of four (the kernel's remainder), a bound of 0 for
+    every row (nothing pruned) and more rows than one gathered chunk: the full search's results."""
+    rng = np.random.default_rng(11)
+    bits = rng.integers(0, 256, (1500, 9), dtype=np.uint8) & np.uint8(0x93)
+    index = SearchIndex.build(bits, rng.uniform(0, 100, (1500, 2)))
+    variants = rng.integers(0, 256, (3 * 7, 9), dtype=np.uint8)
+    zeros = np.zeros((len(bits), 2), np.uint16)
+    for k in (1, 13, 300):
+        got = index.topk_bounded(variants, k, 7, np.zeros((3, 2), np.int64), zeros)
+        for g, w in zip(got, reference(bits, variants, k), strict=True):
+            np.testing.assert_array_equal(g, w)

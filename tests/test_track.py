@@ -359,7 +359,9 @@ def test_map_geometry_is_absent_with_a_warning_when_the_database_map_is_gone(tmp
     from interkey.config import Config
     from interkey.pipeline import map_geometry, tracking_for
 
-    db = SimpleNamespace(source=str(tmp_path / "gone.osm"), projection=None)
+    # A stand-in with the two members map_geometry reads: the map file is gone, so map_inputs
+    # finds nothing (as Database.map_inputs does when no recorded file exists).
+    db = SimpleNamespace(source=str(tmp_path / "gone.osm"), projection=None, map_inputs=lambda: None)
     with caplog.at_level(logging.WARNING):
         assert map_geometry(None, db, Config()) is None
     assert "gone.osm" in caplog.text and "not at hand" in caplog.text

@@ -13,11 +13,33 @@ import os
 import signal
 import sys
 
+from .signals import ending_signals  # signal and threading only: nothing to wait for
+
+
+def _ignore_group_signals_in_a_worker() -> None:
+    """In a process that ``multiprocessing`` spawned from the command line (a Dask worker of
+    ``build-db --workers``, ``benchmark``): ignore SIGINT and SIGHUP, which a terminal sends to
+    the whole process group. The command itself handles them and closes its cluster, which ends
+    the workers; a worker that took them would print its own traceback. A spawned child imports
+    the parent's main module (this one) before anything else of it, so this runs a few tens of
+    milliseconds after the child starts (``interkey.cluster.dask_setup`` covers other parents).
+    The test is multiprocessing's own marker of a child unpickling its parent's state
+    (``current_process()._inheriting``); in the command itself multiprocessing is not even
+    imported yet."""
+    mp = sys.modules.get("multiprocessing.process")
+    if mp is not None and getattr(mp.current_process(), "_inheriting", False):
+        for name in ("SIGINT", "SIGHUP"):
+            if hasattr(signal, name):
+                signal.signal(getattr(signal, name), signal.SIG_IGN)
+
+
+_ignore_group_signals_in_a_worker()
+
 
 def _terminate(signum: int, frame: object) -> None:
     from .errors import Terminated
 
-    raise Terminated()
+    raise Terminated(signum)
 
 
 def _stop_importing(signum: int, frame: object) -> None:
@@ -26,18 +48,21 @@ def _stop_importing(signum: int, frame: object) -> None:
     callback), where Python prints the exception as "ignored" with its traceback; nothing has been
     written yet, so there is nothing to clean up."""
     os.write(2, b"interrupted\n" if signum == signal.SIGINT else b"terminated\n")
-    os._exit(130 if signum == signal.SIGINT else 143)
+    os._exit(128 + signum)
 
 
 def main() -> None:
     """Entry point of the ``interkey`` script and of ``python -m interkey``."""
     signal.signal(signal.SIGINT, _stop_importing)
-    signal.signal(signal.SIGTERM, _stop_importing)
+    ending = ending_signals()
+    for s in ending:
+        signal.signal(s, _stop_importing)
     try:
         from .cli import main as cli_main
 
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, _terminate)
+        for s in ending:
+            signal.signal(s, _terminate)
         # Inside the same guard: the command line's own set-up, before its handlers take over,
         # is still start-up to the user.
         cli_main()
@@ -59,8 +84,8 @@ def _exit_if_interrupted(exc: BaseException) -> None:
             sys.stderr.write("interrupted\n")
             sys.exit(130)
         if type(e).__name__ == "Terminated":
-            sys.stderr.write("terminated\n")
-            sys.exit(143)
+            sys.stderr.write(f"{getattr(e, 'message', 'terminated')}\n")
+            sys.exit(getattr(e, "exit_code", 143))
         seen.add(id(e))
         e = e.__cause__ or e.__context__
 

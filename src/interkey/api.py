@@ -17,6 +17,7 @@ program (``cfg=None``: :class:`Config`'s defaults, the Table II values); the wor
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Literal
 
@@ -77,8 +78,10 @@ def read_sequence(
     ``format`` one of ``kitti``, ``kitti360``, ``pcd``, ``ply``, ``rosbag`` (default: detected
     from what is on disk, :func:`interkey.datasets.readers.detect_format`), and the reader's
     options of the same names as the command's (:class:`~interkey.datasets.readers.SequenceOptions`;
-    ``odometry="ground-truth"`` uses the ground truth). An option that does not apply to the
-    format is refused, not ignored. Scans are read lazily, when the localizer asks for them."""
+    ``odometry="ground-truth"`` uses the ground truth, ``odometry="kiss-icp"`` computes it from
+    the scans first, :func:`interkey.datasets.scan_odometry.with_kiss_icp`). An option that does
+    not apply to the format is refused, not ignored. Scans are read lazily, when the localizer asks
+    for them."""
     options = SequenceOptions(
         labels=None if labels is None else Path(labels),
         odometry=None if odometry is None else str(odometry),
@@ -89,6 +92,12 @@ def read_sequence(
         ground_truth_topic=ground_truth_topic,
         georef=None if georef is None else Path(georef),
     )
+    if options.odometry == "kiss-icp":
+        from .datasets.scan_odometry import with_kiss_icp
+
+        return with_kiss_icp(
+            lambda odo: open_sequence(path, format=format, options=dataclasses.replace(options, odometry=odo))
+        )
     return open_sequence(path, format=format, options=options)
 
 

@@ -286,6 +286,7 @@ class BaselinesConfig(_Section):
 
 SCAN_CONTEXT_THRESHOLD = 57
 BRISK_THRESHOLD = 125
+BRISK_CV_THRESHOLD = 87
 """The baselines' decision thresholds, as ``interkey calibrate-thresholds`` computed them
 (``docs/evaluation.md``, "Decision thresholds"): the largest distance at which each method's
 Top-1 precision on the calibration drives is not significantly below InterKey's at tau^h = 50
@@ -360,6 +361,12 @@ class MatchConfig(_Section):
     brisk_threshold: int = _f(
         BRISK_THRESHOLD,
         "BRISK's tau (of 512 bits), by the same rule as scan_context_threshold",
+        min=0,
+        max=100000,
+    )
+    brisk_cv_threshold: int = _f(
+        BRISK_CV_THRESHOLD,
+        "OpenCV BRISK's tau (brisk-cv, of 512 bits), by the same rule as scan_context_threshold",
         min=0,
         max=100000,
     )
@@ -896,9 +903,16 @@ def load(path: str | Path | None) -> Config:
         return Config()
     p = Path(path)
     try:
-        raw = p.read_bytes()
+        with open(p, "rb") as fh:
+            # Read one byte beyond the bound: a larger file is refused before it is parsed.
+            raw = fh.read(YAML_MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read config file ({exc.strerror or exc})") from exc
+    if len(raw) > YAML_MAX_FILE_BYTES:
+        raise ConfigError(
+            f"{p}: refused: a config file of more than {YAML_MAX_FILE_BYTES} bytes (the whole "
+            "configuration, `interkey config dump`, is about 5 kB)"
+        )
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -917,6 +931,16 @@ hundred bytes expands to billions, which would exhaust memory wherever it is wal
 YAML_MAX_DEPTH = 50
 """The deepest nesting of lists and mappings a config file may have (the configuration has 2)."""
 
+YAML_MAX_FILE_BYTES = 1_000_000
+"""The largest config file read, bytes, checked before parsing (the whole configuration written out
+by ``interkey config dump`` is about 5 kB; PyYAML's pure-Python parser takes seconds per megabyte
+and holds many times the text in memory)."""
+
+YAML_MAX_EXPANDED_CHARS = 1_000_000
+"""The most text the scalars of a config file may expand to, characters, each alias counted as the
+text it repeats: a file of 127 kB whose aliases repeat one long string 7000 times stays under
+:data:`YAML_MAX_NODES` and would still build 900 MB of strings."""
+
 
 class _BoundedLoader(yaml.SafeLoader):
     """PyYAML's safe loader, refusing documents that expand beyond :data:`YAML_MAX_NODES` values
@@ -931,12 +955,21 @@ def _check_expansion(root: yaml.Node) -> None:
     """Count the values ``root`` expands to, each node once per reference (aliases repeat the
     node they name, so shared nodes are counted with a memo instead of walked again)."""
     sizes: dict[int, int] = {}
+    text_chars: dict[int, int] = {}
     open_nodes: set[int] = set()
+    expanded = 0  # characters of scalar text, every reference counted
 
     def size(node: yaml.Node, depth: int) -> int:
+        nonlocal expanded
         key = id(node)
         if key in sizes:
+            expanded += text_chars[key]
+            if expanded > YAML_MAX_EXPANDED_CHARS:
+                raise _YamlRefusal(
+                    f"expands to more than {YAML_MAX_EXPANDED_CHARS} characters of text (aliases)"
+                )
             return sizes[key]
+        start = expanded
         if depth > YAML_MAX_DEPTH:
             raise _YamlRefusal(f"nested deeper than {YAML_MAX_DEPTH} levels")
         if key in open_nodes:
@@ -946,9 +979,13 @@ def _check_expansion(root: yaml.Node) -> None:
         if isinstance(node, yaml.SequenceNode):
             children = node.value
         elif isinstance(node, yaml.MappingNode):
+            _check_unique_keys(node)
             children = [c for pair in node.value for c in pair]
         else:
             children = []
+            expanded += len(str(node.value))
+            if expanded > YAML_MAX_EXPANDED_CHARS:
+                raise _YamlRefusal(f"expands to more than {YAML_MAX_EXPANDED_CHARS} characters of text")
         for child in children:
             total += size(child, depth + 1)
             if total > YAML_MAX_NODES:
@@ -957,9 +994,24 @@ def _check_expansion(root: yaml.Node) -> None:
                 )
         open_nodes.discard(key)
         sizes[key] = total
+        text_chars[key] = expanded - start
         return total
 
     size(root, 0)
+
+
+def _check_unique_keys(node: yaml.MappingNode) -> None:
+    """Refuse a mapping that gives one key twice (PyYAML would keep the last silently, so a
+    setting written twice in a long file would lose the first without a word)."""
+    seen: dict[tuple[str, str], int] = {}
+    for key, _ in node.value:
+        if not isinstance(key, yaml.ScalarNode) or key.tag == "tag:yaml.org,2002:merge":
+            continue
+        line = key.start_mark.line + 1
+        if (key.tag, key.value) in seen:
+            first = seen[(key.tag, key.value)]
+            raise _YamlRefusal(f"gives the key {brief(key.value)} twice (lines {first} and {line}); keep one")
+        seen[(key.tag, key.value)] = line
 
 
 class _YamlRefusal(Exception):
@@ -1077,6 +1129,25 @@ def _check_bounds(value: Any, meta: Any, *, key: str) -> None:
             raise ConfigError(f"'{key}' = {v} is above its maximum {meta['max']}")
 
 
+MAX_IMPRINT_PIXELS = 40_000_000
+"""The most pixels one imprint may have (M x M, M = round(image.size_m / image.resolution)): about
+6300 x 6300. The default is 750 x 750 (562 500); the stages hold a few float arrays of the
+imprint's size at once (Harris, distance transforms), so 4e7 pixels already take gigabytes, and
+``image.size_m: 1000`` at ``resolution: 0.01`` (1e10 pixels) would ask for terabytes."""
+
+
+def _check_imprint_pixels(pixels: int, *, size_m: float, resolution: float) -> None:
+    """Refuse an imprint of more than :data:`MAX_IMPRINT_PIXELS` pixels (``pixels`` a side)."""
+    total = pixels * pixels
+    if total > MAX_IMPRINT_PIXELS:
+        side = math.isqrt(MAX_IMPRINT_PIXELS)
+        raise ConfigError(
+            f"'image.size_m' / 'image.resolution' = {size_m:g} m / {resolution:g} m asks for "
+            f"{pixels} x {pixels} = {total:.3g} pixels per imprint, above the bound of "
+            f"{MAX_IMPRINT_PIXELS:.0e} (about {side} x {side}); use a coarser resolution or a smaller size"
+        )
+
+
 def _cross_check(cfg: Config) -> None:
     """Rules that join keys of several sections."""
     if cfg.keyframes.window % 2 == 0:
@@ -1089,6 +1160,7 @@ def _cross_check(cfg: Config) -> None:
             "'describe.map_line_reach_m' must be at least 1 m beyond 'describe.inner_radius_m' "
             "(the branch lines of eq. 3 need pixels beyond the inner circle), or null"
         )
+    _check_imprint_pixels(cfg.image.pixels, size_m=cfg.image.size_m, resolution=cfg.image.resolution)
     if 2 * cfg.describe.outer_radius_m > cfg.image.size_m:
         raise ConfigError("'describe.outer_radius_m' must fit in the imprint (2 R^o <= image.size_m)")
     if cfg.database.overlap_m is not None and cfg.database.overlap_m < 1.1 * cfg.image.size_m / 2:

@@ -92,7 +92,22 @@ def clip(text: str, limit: int = 120) -> str:
 
 
 class Terminated(BaseException):
-    """SIGTERM, raised by the command line's signal handler so that a terminated command unwinds
-    like one interrupted with Ctrl-C (``KeyboardInterrupt``): temporary output folders are removed,
-    locks freed. A ``BaseException``, like ``KeyboardInterrupt``, so that no ``except Exception``
-    swallows it; not an :class:`InterkeyError`: nothing was wrong with the input."""
+    """SIGTERM or SIGHUP, raised by the command line's signal handler so that a terminated command
+    unwinds like one interrupted with Ctrl-C (``KeyboardInterrupt``): temporary output folders are
+    removed, locks freed. A ``BaseException``, like ``KeyboardInterrupt``, so that no ``except
+    Exception`` swallows it; not an :class:`InterkeyError`: nothing was wrong with the input.
+    ``signum`` is the signal (15 SIGTERM, 1 SIGHUP); the command exits ``128 + signum``."""
+
+    def __init__(self, signum: int = 15) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+    @property
+    def message(self) -> str:
+        """What the command line prints: ``terminated`` (SIGTERM), ``terminated (hang-up)``."""
+        names = {15: "", 1: " (hang-up)"}
+        return "terminated" + names.get(self.signum, f" (signal {self.signum})")
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum

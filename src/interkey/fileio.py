@@ -34,10 +34,10 @@ applies), not the private ones of :mod:`tempfile`.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
-import signal
 import stat
 import tempfile
 import threading
@@ -48,6 +48,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import InputFileError
+from .signals import signals_held as _signals_held
 
 try:  # POSIX; elsewhere outputs are atomic and owned but not locked
     import fcntl
@@ -204,32 +205,6 @@ def _release(out: Path, fd: int) -> None:
     with suppress(OSError):
         lock_path(out).unlink(missing_ok=True)
     os.close(fd)
-
-
-@contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the block (in the main thread) and delivered after it.
-
-    The Python handlers are swapped for one that only records the signal, then restored and the
-    recorded signals raised again. (A thread's signal mask would not do: the kernel hands a
-    process-directed signal to any thread that does not block it, e.g. one of numba's or Dask's,
-    and Python then runs the handler in the main thread at once.)"""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    pending: list[int] = []
-
-    def record(signum: int, _frame: object) -> None:
-        pending.append(signum)
-
-    old = {s: signal.signal(s, record) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
-        for s in dict.fromkeys(pending):
-            signal.raise_signal(s)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -492,6 +467,21 @@ def _kind_of(mode: int) -> str:
     if stat.S_ISSOCK(mode):
         return "a socket"
     return "a regular file" if stat.S_ISREG(mode) else "a special file"
+
+
+def not_a_file(path: str | Path) -> str | None:
+    """What ``path`` is when it exists but is no regular file (nor a link to one): ``"a folder"``,
+    ``"a FIFO"``, ``"a device"``, ``"a socket"``, ``"a symlink loop"``, ``"a dangling link"``;
+    None for a regular file and for nothing at all. Never opens it (a FIFO would block)."""
+    try:
+        os.lstat(path)
+    except OSError:
+        return None
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        return "a symlink loop" if exc.errno == errno.ELOOP else "a dangling link"
+    return None if stat.S_ISREG(mode) else _kind_of(mode)
 
 
 def _check_link(o: Path, wanted: str, is_wanted: Callable[[int], bool]) -> None:

@@ -187,6 +187,52 @@ class Projection:
             raise InterkeyError(f"{source}: not a valid projection ({_why(exc)})") from None
 
 
+MAP_MAX_HALF_WIDTH_M = 200_000.0
+"""How far a map may reach east or west of its projection's central meridian, metres: frame G's
+transverse Mercator (scale 1 on the central meridian) stretches distances by about
+``x^2 / (2 R^2)`` at ``x`` metres from it, 4.9e-4 at 200 km, i.e. 3 cm across the 60 m half of an
+imprint (a fifth of a 0.16 m pixel). A map may be at most 400 km wide (at its lowest latitude)."""
+
+MAP_MAX_CONVERGENCE_DEG = 5.0
+"""The largest angle between frame G's y axis and a meridian within a map, degrees (about
+``dlon * sin(lat)`` at longitude ``dlon`` from the central meridian): the tiled build's overlap
+(1.1 x the imprint's half size, ``database/tiles.py``) covers an imprint turned by up to 5 degrees
+(cos 5 + sin 5 = 1.08)."""
+
+
+def map_projection(
+    lat_range: tuple[float, float], lon_range: tuple[float, float], *, source: str
+) -> Projection:
+    """Frame G of a map whose located nodes span ``lat_range`` x ``lon_range`` (min, max) degrees:
+    the projection centred on that box (:meth:`Projection.centred_on`), refused with an
+    :class:`InterkeyError` naming ``source`` when the map crosses the antimeridian or spans more than
+    the projection's stated accuracy allows (:data:`MAP_MAX_HALF_WIDTH_M`,
+    :data:`MAP_MAX_CONVERGENCE_DEG`; ``docs/map.md``). Every reader of a whole map -- the direct one
+    and the tiled build -- chooses frame G here."""
+    lat_lo, lat_hi = (float(v) for v in lat_range)
+    lon_lo, lon_hi = (float(v) for v in lon_range)
+    span = lon_hi - lon_lo
+    where = f"latitudes {lat_lo:.4f} to {lat_hi:.4f}, longitudes {lon_lo:.4f} to {lon_hi:.4f}"
+    if span > 180.0:
+        raise InterkeyError(
+            f"{source}: the map crosses the antimeridian or spans more than half the globe ({where}); "
+            "interkey projects a map onto one plane: cut it at 180 degrees into maps of at most "
+            f"{2 * MAP_MAX_HALF_WIDTH_M / 1000:.0f} km across"
+        )
+    # The point farthest from the central meridian lies at the box's latitude nearest the equator.
+    nearest = 0.0 if lat_lo <= 0.0 <= lat_hi else min(abs(lat_lo), abs(lat_hi))
+    half_width = EARTH_RADIUS_M * math.cos(math.radians(nearest)) * math.radians(span / 2.0)
+    convergence = span / 2.0 * math.sin(math.radians(max(abs(lat_lo), abs(lat_hi))))
+    if half_width > MAP_MAX_HALF_WIDTH_M or convergence > MAP_MAX_CONVERGENCE_DEG:
+        raise InterkeyError(
+            f"{source}: the map is {2 * half_width / 1000:.0f} km wide east-west, its meridians up to "
+            f"{convergence:.1f} degrees off frame G's north ({where}); its projection holds its stated "
+            f"accuracy within {2 * MAP_MAX_HALF_WIDTH_M / 1000:.0f} km and {MAP_MAX_CONVERGENCE_DEG:g} "
+            "degrees only: split it into smaller maps"
+        )
+    return Projection.centred_on(np.array([lat_lo, lat_hi]), np.array([lon_lo, lon_hi]))
+
+
 @lru_cache(maxsize=32)
 def _transformer(proj_string: str, *, forward: bool) -> pyproj.Transformer:
     crs = pyproj.CRS.from_proj4(proj_string)

@@ -2,14 +2,17 @@
 names.
 
 ``get_method(name, cfg)`` returns a :class:`DescriptorMethod`: InterKey (``"interkey"``), binary
-Scan Context (``"scan-context"``) or BRISK (``"brisk"``). All three describe a site from the same
+Scan Context (``"scan-context"``), BRISK turned to InterKey's orientations (``"brisk"``, the
+fair-additions row) or OpenCV's BRISK with its own orientation (``"brisk-cv"``, the paper's
+protocol, :mod:`interkey.baselines.brisk_cv`). All of them describe a site from the same
 input, the refined point and refined combined imprint of :func:`~interkey.describe.mitigate_site`
 (the paper gives every method the same positions and imprints).
 
 A method also defines its distance. InterKey and BRISK are orientation-normalised: the distance is
 the plain Hamming distance and the relative yaw is 0. BRISK takes InterKey's orientations by
 default (``baselines.brisk_orientation``), so that a query is described in every branch
-orientation for both; its own gradient orientation is the other choice. Scan Context takes the
+orientation for both; its own gradient orientation is the other choice. OpenCV's BRISK
+(``brisk-cv``) is orientation-normalised by OpenCV's own estimate. Scan Context takes the
 minimum over sector shifts and the best shift is the relative yaw. Distances go through a
 :class:`~interkey.describe.hamming.BinaryIndex` built once per database (the matcher's hot loop).
 
@@ -29,7 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .baselines import brisk, scan_context
+from .baselines import brisk, brisk_cv, scan_context
 from .config import Config, MatchConfig
 from .describe import default_policy, describe_shifted
 from .describe.hamming import BinaryIndex, HammingIndex
@@ -39,7 +42,7 @@ from .describe.pattern import interkey_cells_per_ring, n_bytes
 from .errors import InterkeyError
 from .types import Description, Site
 
-METHODS = ("interkey", "scan-context", "brisk")
+METHODS = ("interkey", "scan-context", "brisk", "brisk-cv")
 """Every descriptor method's name, as the CLI, the database file and the results spell it."""
 
 LOCALIZERS = ("osm-context",)
@@ -183,8 +186,8 @@ class ScanContextMethod(_Base):
         shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
     ) -> Description:
         mit = self._mitigate(site, self.cfg.baselines.scan_context_radius_m)
-        cfg = self.cfg.baselines
-        return over_shifts(mit, shifts, lambda m: scan_context.describe_mitigated(m, cfg, turns=turns))
+        # over_shifts with the single-shift description, bit for bit, the road's share done once.
+        return scan_context.describe_mitigated(mit, self.cfg.baselines, turns=turns, shifts=shifts)
 
     def index(self, db: np.ndarray) -> BinaryIndex:
         return scan_context.ShiftedHammingIndex(db, self.cfg.baselines)
@@ -238,10 +241,34 @@ class BriskMethod(_Base):
         )
 
 
+class BriskCvMethod(_Base):
+    """OpenCV's BRISK (Sec. IV-B as published): 512 bits, one keypoint per site with OpenCV's own
+    orientation (:mod:`interkey.baselines.brisk_cv`). A query's orientation-refinement ``turns``
+    do not apply (OpenCV estimates the orientation itself and cannot be turned); the offset
+    search's ``shifts`` do."""
+
+    name = "brisk-cv"
+    nbytes = brisk_cv.NBYTES
+    threshold_key = "brisk_cv_threshold"
+
+    def describe(
+        self,
+        site: Site,
+        *,
+        symmetric_policy: SymmetricPolicy | None = None,
+        turns: tuple[float, ...] = (0.0,),
+        shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
+    ) -> Description:
+        cfg = self.cfg.baselines
+        mit = self._mitigate(site, brisk.pattern_extent_m(cfg.brisk_radius_m))
+        return over_shifts(mit, shifts, lambda m: brisk_cv.describe_mitigated(m, cfg))
+
+
 _REGISTRY: dict[str, type[_Base]] = {
     "interkey": InterKeyMethod,
     "scan-context": ScanContextMethod,
     "brisk": BriskMethod,
+    "brisk-cv": BriskCvMethod,
 }
 
 
@@ -256,7 +283,8 @@ def get_method(name: str, cfg: Config) -> DescriptorMethod:
 
 def decision_threshold(method: DescriptorMethod | str, cfg: MatchConfig) -> int:
     """The method's decision threshold in ``cfg`` (``match.threshold`` = tau^h for InterKey,
-    ``match.scan_context_threshold`` and ``match.brisk_threshold`` for the baselines)."""
+    ``match.scan_context_threshold``, ``match.brisk_threshold`` and ``match.brisk_cv_threshold``
+    for the baselines)."""
     if isinstance(method, str):
         if method not in _REGISTRY:
             raise InterkeyError(f"unknown descriptor method {method!r} (known: {', '.join(METHODS)})")
@@ -266,7 +294,7 @@ def decision_threshold(method: DescriptorMethod | str, cfg: MatchConfig) -> int:
 
 def descriptor_bits(method: str, cfg: Config) -> int:
     """The number of bits a descriptor of ``method`` holds (288 for InterKey, 480 for Scan
-    Context, 512 for BRISK with the default settings)."""
+    Context, 512 for either BRISK with the default settings)."""
     if method == "interkey":
         return int(interkey_cells_per_ring(cfg.describe.rings, cfg.describe.base_cells).sum())
     if method == "scan-context":

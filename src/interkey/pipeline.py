@@ -20,9 +20,8 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -35,7 +34,7 @@ from .matching.verify import verifier_for
 from .osm.read import read_map
 from .pose import Fix, consistent_fixes, track
 from .progress import ProgressFn
-from .query import QueryRecord, QuerySite, detect_queries, match_queries
+from .query import QueryRecord, QuerySite, iter_queries, match_queries, without_imprints
 from .track.register import MapGeometry
 from .track.tracker import Tracking, WindowScan, odometry_distance, track_registered
 from .track.verify import Detection, verified_fixes
@@ -155,17 +154,50 @@ def map_geometry(data: MapData | None, db: Database, cfg: Config) -> MapGeometry
     if not wants_map_geometry(cfg):
         return None
     if data is None:
-        source = Path(db.source) if db.source else None
-        if source is None or not source.is_file():
+        found = db.map_inputs()
+        if found is None:
             log.warning(
                 "registration, geometric and sequential verification are off: the database's map %s "
                 "is not at hand",
                 db.source or "(unnamed)",
             )
             return None
-        db.check_map(source)
-        data = read_map(source, projection=db.projection)
+        source, buildings = found
+        db.check_map(source, buildings=buildings)
+        data = read_map(source, buildings=buildings, projection=db.projection)
     return MapGeometry.build(data, cfg.register)
+
+
+OFF_MAP_START_M = 1000.0
+"""A georeferenced drive whose start lies farther than this from the database's map (the box of its
+intersections), metres, is not on that map."""
+
+
+def off_map_distance(seq: ScanSequence, db: Database) -> float | None:
+    """How far, metres in frame G, the start of a georeferenced sequence (its ground truth's first
+    pose, else W's origin) lies outside the box of the database's intersections; None where the
+    sequence has no georeference or the database no intersection."""
+    georef = getattr(seq, "georef", None)
+    if georef is None or len(db.site_xy) == 0:
+        return None
+    gt = getattr(seq, "ground_truth", None)
+    start = np.asarray(gt[:1] if gt is not None and len(gt) else np.eye(4)[None], dtype=float)
+    xy = georef.poses_in(db.projection, start)[0, :2]
+    lo, hi = np.nanmin(db.site_xy, axis=0), np.nanmax(db.site_xy, axis=0)
+    return float(np.linalg.norm(np.maximum(0.0, np.maximum(lo - xy, xy - hi))))
+
+
+def warn_if_off_map(seq: ScanSequence, db: Database) -> None:
+    """Warn when a georeferenced sequence starts beyond :data:`OFF_MAP_START_M` of the database's
+    map: a database of another map matches every query to some intersection, with confidence, and
+    every such fix is false."""
+    d = off_map_distance(seq, db)
+    if d is not None and d > OFF_MAP_START_M:
+        log.warning(
+            "%s: its georeference puts the drive's start %.1f km from the map of %s: a database of "
+            "another map? Every fix would be false",
+            seq.name, d / 1000.0, db.source or "the database",
+        )  # fmt: skip
 
 
 def run(
@@ -182,12 +214,21 @@ def run(
     database's source file, :func:`map_geometry`). ``cfg``'s describe settings must be the
     database's (:class:`~interkey.matching.match.Matcher` refuses others, naming the keys)."""
     matcher = Matcher(db, cfg)
+    warn_if_off_map(seq, db)
     geometry = map_geometry(map_data, db, cfg)
     cache = KeyframeCache(seq, cfg)
-    sites = detect_queries(seq, cfg, progress=progress, cache=cache)
     verifier = verifier_for(matcher.method, geometry, cfg)
+    sites: list[QuerySite] = []
+
+    def detected() -> Iterator[QuerySite]:
+        # Each window's site is matched as it is detected and kept without its imprints, so the
+        # run's memory does not grow with the sequence (benchmarks/bench_memory.py).
+        for qs in iter_queries(seq, cfg, progress=progress, cache=cache):
+            yield qs
+            sites.append(without_imprints(qs))
+
     records = match_queries(
-        sites, matcher, cfg.match, prior_xy=prior_xy, verifier=verifier, odometry=seq.odometry
+        detected(), matcher, cfg.match, prior_xy=prior_xy, verifier=verifier, odometry=seq.odometry
     )
     tracking = tracking_for(sites, geometry, cfg.register)
     junctions = geometry.junctions if geometry is not None else None

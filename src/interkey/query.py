@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,12 +134,27 @@ def detect_queries(
     progress: ProgressFn | None = None,
     cache: KeyframeCache | None = None,
 ) -> list[QuerySite]:
-    """Keyframe windows of ``seq`` and the intersection site detected in each (Sec. III-B).
+    """Keyframe windows of ``seq`` and the intersection site detected in each (Sec. III-B): the
+    list of :func:`iter_queries`.
 
     A sequence without any scan (:func:`~interkey.lidar.keyframes.sequence_keyframes`), or whose
     keyframe scans hold no finite point, is a :class:`~interkey.errors.SequenceError` (a run of it
     would be empty, not a result); points with a non-finite coordinate are dropped with a warning
     that counts them (``cache`` keeps the counts: :attr:`KeyframeCache.non_finite_points`)."""
+    return list(iter_queries(seq, cfg, progress=progress, cache=cache))
+
+
+def iter_queries(
+    seq: ScanSequence,
+    cfg: Config,
+    *,
+    progress: ProgressFn | None = None,
+    cache: KeyframeCache | None = None,
+) -> Iterator[QuerySite]:
+    """:func:`detect_queries` one window at a time, for a consumer that matches each site as it
+    comes and keeps no imprint (:func:`without_imprints`): a run's memory then does not grow
+    with the sequence by two (M, M) imprints per detected window. The checks of
+    :func:`detect_queries` are raised, and its warnings logged, when the last window is taken."""
     where = getattr(seq, "path", None) or seq.name
     keyframes = sequence_keyframes(seq, cfg.keyframes)
     wins = windows(keyframes, cfg.keyframes)
@@ -151,14 +166,14 @@ def detect_queries(
             cfg.keyframes.window,
         )
     cache = cache if cache is not None else KeyframeCache(seq, cfg)
-    out: list[QuerySite] = []
     for i, win in enumerate(wins):
         imprints, site = window_site(accumulate(seq, win, cfg, cache=cache), cfg)
         reason = None if site is not None else "no intersection detected"
         scan = None
         if cfg.register.enabled or cfg.match.verify_geometry:
             scan = window_points(imprints, cfg)
-        out.append(QuerySite(index=i, window=win, site=site, reason=reason, scan=scan))
+        del imprints  # the site holds the two imprints it needs, not the window's others
+        yield QuerySite(index=i, window=win, site=site, reason=reason, scan=scan)
         if progress is not None:
             progress(i + 1, len(wins))
     if cache.misses and cache.finite_points == 0:
@@ -173,11 +188,23 @@ def detect_queries(
             cache.non_finite_points,
             cache.misses,
         )
-    return out
+
+
+_NO_IMPRINT = np.zeros((0, 0), dtype=bool)
+_NO_IMPRINT.flags.writeable = False
+
+
+def without_imprints(qs: QuerySite) -> QuerySite:
+    """``qs`` with its site's road and building imprints dropped ((0, 0) arrays): what the
+    records, the landmark memory and the tracking read of a site once it has been matched (its
+    position and frame), without the 2 M^2 bytes of its imprints."""
+    if qs.site is None:
+        return qs
+    return dataclasses.replace(qs, site=dataclasses.replace(qs.site, road=_NO_IMPRINT, building=_NO_IMPRINT))
 
 
 def match_queries(
-    sites: list[QuerySite],
+    sites: Iterable[QuerySite],
     matcher: Matcher,
     cfg: MatchConfig,
     *,
@@ -193,18 +220,24 @@ def match_queries(
     of every frame) and ``cfg.landmark_memory`` each window's also by what the earlier windows of
     the same intersection registered (:func:`~interkey.matching.landmark_memory.remember`)."""
     match_site = _site_matcher(matcher, cfg, prior_xy, verifier)
-    matches = [match_site(qs.site, qs.scan) if qs.site is not None else None for qs in sites]
+    # One site at a time, kept without its imprints once matched (``sites`` may be a stream,
+    # :func:`iter_queries`): what follows reads only the sites' positions and frames.
+    matched = [
+        (without_imprints(qs), match_site(qs.site, qs.scan) if qs.site is not None else None) for qs in sites
+    ]
+    kept = [qs for qs, _ in matched]
+    matches = [m for _, m in matched]
     if verifier is not None and odometry is not None and cfg.landmark_memory > 0:
         matches = remember(
-            [qs.site for qs in sites],
+            [qs.site for qs in kept],
             matches,
-            [qs.index for qs in sites],
-            [int(qs.window.centre) for qs in sites],
+            [qs.index for qs in kept],
+            [int(qs.window.centre) for qs in kept],
             odometry,
             cfg,
             verifier.threshold,
         )
-    return [_record(qs, m) for qs, m in zip(sites, matches, strict=True)]
+    return [_record(qs, m) for qs, m in zip(kept, matches, strict=True)]
 
 
 def _site_matcher(

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -55,6 +56,7 @@ def write_run(
     db_path: str | Path | None = None,
     projection: Projection | None = None,
     map_path: str | Path | None = None,
+    extra_files: Mapping[str, str] | None = None,
 ) -> Path:
     """Write a run folder atomically: ``config.yaml`` (resolved config), ``poses.txt`` (KITTI
     format 3x4 poses in G, one line per frame, ``nan`` where no estimate), ``trajectory.csv``
@@ -64,7 +66,9 @@ def write_run(
 
     A run of a localization baseline without a database (OSM Context) passes ``db=None``, the
     ``projection`` of its frame G and the ``map_path`` it localized on; its ``queries.jsonl`` is
-    empty and the ``query`` column of ``trajectory.csv`` is the keyframe behind each pose."""
+    empty and the ``query`` column of ``trajectory.csv`` is the keyframe behind each pose.
+    ``extra_files`` (name -> text) are written beside them (the odometry KISS-ICP computed,
+    ``odometry.txt``)."""
     if db is None and projection is None:
         raise ValueError("write_run needs the database or the projection of the run's frame G")
     projection = db.projection if db is not None else projection
@@ -91,6 +95,8 @@ def write_run(
         }
         (tmp / RUN_MARKER).write_text(json.dumps(meta, indent=2), encoding="utf-8")
         write_run_files(tmp, result, projection, seq.times, name=seq.name)
+        for name, text in (extra_files or {}).items():
+            (tmp / name).write_text(text, encoding="utf-8")
     return Path(out_dir)
 
 

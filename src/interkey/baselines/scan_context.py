@@ -21,9 +21,10 @@ import math
 import numpy as np
 
 from ..config import BaselinesConfig
+from ..describe import shifted_building_offsets
 from ..describe.hamming import HammingIndex
-from ..describe.mitigate import Mitigation
-from ..describe.pattern import n_bytes, pack_cells, polar_cells, set_pixel_offsets
+from ..describe.mitigate import NO_SHIFT, Mitigation, shift_buildings
+from ..describe.pattern import n_bytes, polar_bits_turned, set_pixel_offsets
 from ..geo import SE2
 from ..types import Description, Keypoint
 
@@ -42,22 +43,51 @@ def encode(offsets: np.ndarray, cfg: BaselinesConfig, yaw: float = 0.0) -> np.nd
     """Packed Scan Context of set-pixel ``offsets`` (N, 2), metres from the pattern centre in
     frame S, sector 0 starting at ``yaw`` radians (0: the site frame's +x axis). Returns (60,)
     uint8 by default."""
-    cells = cells_per_ring(cfg)
-    idx = polar_cells(offsets, cfg.scan_context_radius_m, cells, yaw)
-    return pack_cells(idx, int(cells.sum()))
+    return encode_turned(offsets, cfg, (yaw,))[0]
+
+
+def encode_turned(offsets: np.ndarray, cfg: BaselinesConfig, yaws: tuple[float, ...]) -> np.ndarray:
+    """:func:`encode` at each of K ``yaws``: (K, 60) uint8 by default, the points' polar
+    coordinates computed once."""
+    bits = polar_bits_turned(offsets, cfg.scan_context_radius_m, cells_per_ring(cfg), yaws)
+    return np.packbits(bits, axis=1, bitorder="big")
 
 
 def describe_mitigated(
-    mit: Mitigation, cfg: BaselinesConfig, *, turns: tuple[float, ...] = (0.0,)
+    mit: Mitigation,
+    cfg: BaselinesConfig,
+    *,
+    turns: tuple[float, ...] = (0.0,),
+    shifts: tuple[tuple[float, float], ...] = NO_SHIFT,
 ) -> Description:
     """One keypoint at the refined point with yaw 0 (the site frame's axes), or the mitigation's
     reason; with ``turns`` (radians) one keypoint per turn, its grid turned by it (the
-    orientation refinement below one sector's width, :func:`interkey.matching.match.yaw_turns`)."""
+    orientation refinement below one sector's width, :func:`interkey.matching.match.yaw_turns`);
+    with ``shifts`` ((dx, dy) metres, frame S) all of them again with the building imprint
+    shifted by each, shift-major, every keypoint at its unshifted pose (the offset search).
+
+    Bit for bit :func:`interkey.methods.over_shifts` of the single-shift description, with the
+    work that no shift changes done once, as InterKey's
+    :func:`~interkey.describe.describe_shifted` does: a cell is set where any pixel of the
+    combined imprint lies in it, so each shift's bits are the road's OR that shift's buildings'."""
     if not mit.ok or mit.refined is None:
         return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
-    offsets = set_pixel_offsets(mit.combined, mit.refined, mit.resolution, cfg.scan_context_radius_m)
     x, y = float(mit.refined[0]), float(mit.refined[1])
-    kps = tuple(Keypoint(bits=encode(offsets, cfg, t), pose=SE2(x, y, t)) for t in turns)
+    radius = cfg.scan_context_radius_m
+    if len(shifts) == 1:
+        shifted = shift_buildings(mit, shifts[0])
+        rows = encode_turned(
+            set_pixel_offsets(shifted.combined, mit.refined, mit.resolution, radius), cfg, turns
+        )
+    else:
+        assert mit.road is not None
+        road = encode_turned(set_pixel_offsets(mit.road, mit.refined, mit.resolution, radius), cfg, turns)
+        rows = np.concatenate(
+            [road | encode_turned(off, cfg, turns) for off in shifted_building_offsets(mit, shifts, radius)]
+        )
+    kps = tuple(
+        Keypoint(bits=bits, pose=SE2(x, y, t)) for bits, t in zip(rows, turns * len(shifts), strict=True)
+    )
     return Description(kps, reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
 
 

@@ -29,6 +29,7 @@ from typer.core import TyperCommand
 from typer.models import DefaultPlaceholder
 
 from ..errors import InterkeyError, Terminated, clip
+from ..signals import ending_signals
 from .app import Command, Group, QuietOption, VerboseOption, app, console, err_console, set_verbosity
 
 # Command groups register themselves on `app` when imported.
@@ -42,6 +43,8 @@ _COMMAND_MODULES = (
     "eval_cmds",
     "calib_cmds",
     "realism_cmds",
+    "odometry_cmds",
+    "segment_cmds",
 )
 for _name in _COMMAND_MODULES:
     importlib.import_module(f"{__name__}.{_name}")
@@ -65,19 +68,24 @@ def _show_warning(
 
 
 def _terminate(signum: int, frame: object) -> None:
-    raise Terminated()
+    raise Terminated(signum)
 
 
 def _caused_by(exc: BaseException, kind: type[BaseException]) -> bool:
     """Whether ``kind`` is in the chain of causes and contexts of ``exc``."""
+    return _cause(exc, kind) is not None
+
+
+def _cause(exc: BaseException, kind: type[BaseException]) -> BaseException | None:
+    """The first exception of ``kind`` in the chain of causes and contexts of ``exc``, or None."""
     seen: set[int] = set()
     e: BaseException | None = exc
     while e is not None and id(e) not in seen:
         if isinstance(e, kind):
-            return True
+            return e
         seen.add(id(e))
         e = e.__cause__ or e.__context__
-    return False
+    return None
 
 
 class _ConsoleHandler(logging.Handler):
@@ -164,9 +172,9 @@ def main(argv: list[str] | None = None) -> None:
     logging.getLogger("interkey").handlers = [_ConsoleHandler()]
     set_verbosity(quiet=False, verbose=0)
     _prepare(app)
-    # SIGTERM unwinds like Ctrl-C: temporary output folders are removed and locks released.
+    # SIGTERM and SIGHUP unwind like Ctrl-C: temporary output folders are removed and locks released.
     in_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
+    previous = {s: signal.signal(s, _terminate) for s in ending_signals()} if in_main else {}
     shown = warnings.showwarning
     warnings.showwarning = _show_warning  # type: ignore[assignment]
     try:
@@ -182,9 +190,9 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:  # outside the command (typer handles those within)
         err_console.print("interrupted", style="red")
         sys.exit(130)
-    except Terminated:
-        err_console.print("terminated", style="red")
-        sys.exit(143)
+    except Terminated as exc:
+        err_console.print(exc.message, style="red")
+        sys.exit(exc.exit_code)
     except SystemExit as exc:
         # typer turns a Ctrl-C inside a command into a silent exit 130; say what happened.
         if exc.code == 130 and _caused_by(exc, KeyboardInterrupt):
@@ -193,9 +201,10 @@ def main(argv: list[str] | None = None) -> None:
     except RuntimeError as exc:
         # Python 3.11 wraps an interrupt that lands while a class is being defined (a stage
         # imported inside a command) in a RuntimeError.
-        if _caused_by(exc, Terminated):
-            err_console.print("terminated", style="red")
-            sys.exit(143)
+        ended = _cause(exc, Terminated)
+        if isinstance(ended, Terminated):
+            err_console.print(ended.message, style="red")
+            sys.exit(ended.exit_code)
         if _caused_by(exc, KeyboardInterrupt):
             err_console.print("interrupted", style="red")
             sys.exit(130)
@@ -203,8 +212,8 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         console.quiet = False
         warnings.showwarning = shown
-        if in_main and previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 __all__ = ["app", "main", "summary"]

@@ -45,6 +45,7 @@ def calibrate_thresholds(
     every method on the same detected sites; the target is InterKey's Top-1 precision at the
     paper's tau^h, and each baseline's threshold is the largest distance at which its own Top-1
     precision is not significantly below that (the Wilson upper bound at --z reaches it)."""
+    from ..bounds import check_route_length
     from ..evaluation.calibration import CONFIDENCE_Z, Top1, calibrate, calibration_drive, top1_of
     from ..evaluation.parallel import map_jobs
     from ..fileio import check_output_file
@@ -54,6 +55,7 @@ def calibrate_thresholds(
     if out is not None:
         check_output_file(out, config)  # the YAML written would replace the config it was run with
     cfg = load_config(config)
+    check_route_length(length)
     z = CONFIDENCE_Z if z is None else z
     seeds = list(range(seed, seed + drives))
     n = worker_count(workers, len(seeds))
@@ -78,7 +80,11 @@ def calibrate_thresholds(
             f"{c.method:<14}{tau:>10}{c.bits:>6}{_f(c.precision):>11}{_f(c.accepted):>10}"
             f"{_f(c.recall):>8}{_f(c.top1):>8}{c.queries:>9}"
         )
-    keys = {"scan-context": "scan_context_threshold", "brisk": "brisk_threshold"}
+    keys = {
+        "scan-context": "scan_context_threshold",
+        "brisk": "brisk_threshold",
+        "brisk-cv": "brisk_cv_threshold",
+    }
     values = {keys[m]: c.threshold for m, c in found.items() if m in keys and c.threshold is not None}
     if out is not None:
         from ..fileio import atomic_write_text

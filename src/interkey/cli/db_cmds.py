@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from ..bounds import check_scheduler_address, check_workers
 from ..errors import InterkeyError
 from ..fileio import check_output_file, file_starts_with
 from .app import BuildingsOption, ConfigOption, MapArgument, app, load_config, out_option, progress_bar
@@ -18,7 +19,9 @@ app.add_typer(db_app, name="db")
 
 # The names are written out so that the help needs no import of the methods (tests/test_cli_app.py
 # checks them against interkey.methods.METHODS and interkey.describe.orient.POLICIES).
-MethodOption = typer.Option("interkey", "--method", help="Descriptor method: interkey, scan-context, brisk.")
+MethodOption = typer.Option(
+    "interkey", "--method", help="Descriptor method: interkey, scan-context, brisk, brisk-cv."
+)
 POLICY_HELP = "Symmetric policy: all, smallest-angle, every-branch."
 
 
@@ -61,6 +64,10 @@ def build_db(
 
     cfg = with_road_preset(load_config(config), roads)
     get_method(method, cfg)  # an unknown method fails before the map is read
+    # Bounds of the machine, before the map is read (docs/reliability.md, "Bounds").
+    if scheduler is not None:
+        scheduler = check_scheduler_address(scheduler)
+    check_workers(workers)
     db_kind = "an interkey database"
     check_output_file(out, map_path, buildings, config, kind=db_kind, accept=_is_database)
     with progress_bar("splitting the map (records)") as split, progress_bar("describing tiles") as tiles:

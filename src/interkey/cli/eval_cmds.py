@@ -29,6 +29,7 @@ from .run_cmds import (
     GeorefOption,
     GroundTruthTopicOption,
     LabelFieldOption,
+    LabelMapOption,
     LabelsOption,
     OdometryFrameOption,
     OdometryOption,
@@ -62,8 +63,8 @@ def _methods(text: str | None) -> tuple[str, ...]:
 MethodsOption = typer.Option(
     None,
     "--methods",
-    help="Comma-separated methods to compare: the descriptor methods interkey, scan-context, brisk "
-    "and the localization baseline osm-context (default: all).",
+    help="Comma-separated methods to compare: the descriptor methods interkey, scan-context, brisk, "
+    "brisk-cv (OpenCV's BRISK) and the localization baseline osm-context (default: all).",
 )
 
 
@@ -125,6 +126,7 @@ def evaluate(
     odometry: str | None = OdometryOption,
     odometry_frame: str | None = OdometryFrameOption,
     label_field: str | None = LabelFieldOption,
+    label_map: str | None = LabelMapOption,
     cloud_topic: str | None = CloudTopicOption,
     odometry_topic: str | None = OdometryTopicOption,
     ground_truth_topic: str | None = GroundTruthTopicOption,
@@ -158,7 +160,7 @@ def evaluate(
         seq = read_sequence(
             sequence, fmt=fmt, labels=labels, odometry=odometry, odometry_frame=odometry_frame,
             label_field=label_field, cloud_topic=cloud_topic, odometry_topic=odometry_topic,
-            ground_truth_topic=ground_truth_topic, georef=georef,
+            ground_truth_topic=ground_truth_topic, georef=georef, label_map=label_map,
         )  # fmt: skip
         if len(seq) != len(saved.result.poses):
             raise InterkeyError(
@@ -217,8 +219,11 @@ def parse_seeds(text: str | None, default: int) -> list[int]:
 
 
 def worker_count(requested: int, jobs: int) -> int:
-    """``--workers``: 0 means one per CPU core, never more than there are jobs."""
-    n = requested if requested > 0 else (os.cpu_count() or 1)
+    """``--workers``: 0 means one per CPU core, never more than there are jobs; more than
+    :data:`~interkey.bounds.WORKERS_PER_CORE` per core is refused."""
+    from ..bounds import check_workers
+
+    n = check_workers(requested) if requested > 0 else (os.cpu_count() or 1)
     return max(1, min(n, jobs))
 
 
@@ -255,6 +260,12 @@ def benchmark(
         "--map",
         help="With --real: match every window on this map (your own drive; no simulator beside it) "
         "instead of the benchmark's map of each KITTI sequence.",
+    ),
+    real_labels: str | None = typer.Option(
+        None,
+        "--labels",
+        help="With --real: 'auto' labels every real scan with the shipped segmenter instead of its "
+        "SemanticKITTI ground-truth labels (the model file can be swapped by $INTERKEY_SEGMENTER_MODEL).",
     ),
     windows: str | None = typer.Option(
         None,
@@ -296,11 +307,14 @@ def benchmark(
 
     if resume and real is not None:
         raise InterkeyError("--resume applies to the simulated benchmark, not to --real")
+    worker_count(workers, 1)  # an absurd --workers is refused before any work
     if real is not None:
         rw_out = out or Path("out/real_windows")
-        _real_windows(real, data, real_map, windows, methods, seeds, rw_out, config, force=force)
+        _real_windows(
+            real, data, real_map, windows, methods, seeds, rw_out, config, force=force, labels=real_labels
+        )
         return
-    if windows is not None or real_map is not None:
+    if windows is not None or real_map is not None or real_labels is not None:
         raise InterkeyError("--windows and --map need --real DIR (the folders the windows are taken from)")
     out = out or Path("out/benchmark")
 
@@ -396,16 +410,24 @@ def _real_windows(
     config: Path | None,
     *,
     force: bool = False,
+    labels: str | None = None,
 ) -> None:
     """``interkey benchmark --real``: every window of real labelled scans under ``root``, every
     method, both modes, and the simulator at the same poses (``seeds``, default 0-5; none on
-    ``map_path``, a user's own map)."""
+    ``map_path``, a user's own map); ``labels="auto"``: the real scans segmented by the model."""
     import json
 
     from ..evaluation import real_windows as rw
     from ..fileio import atomic_dir, atomic_write_bytes, atomic_write_text
     from ..viz.site_pair import render_window_pair
 
+    if labels not in (None, "auto"):
+        raise InterkeyError(f"--labels: with --real only 'auto' (the segmenter), got {labels!r}")
+    segmenter = None
+    if labels == "auto":
+        from ..segment.sequence import default_model
+
+        segmenter = lambda _spec: default_model()  # noqa: E731
     cfg = load_config(config)
     specs = rw.parse_windows(windows) if windows is not None else rw.default_windows(root)
     # The simulator beside the real scans needs a benchmark sequence's KITTI route: none on --map.
@@ -417,8 +439,9 @@ def _real_windows(
         start = time.perf_counter()
         with progress_bar(f"{len(specs)} real windows, {len(seed_list)} seeds") as progress:
             result = rw.run_windows(
-                root, data, specs, cfg, methods=wanted, seeds=seed_list, map_path=map_path, progress=progress
-            )
+                root, data, specs, cfg, methods=wanted, seeds=seed_list, map_path=map_path,
+                progress=progress, segmenter=segmenter,
+            )  # fmt: skip
         for spec, ws in result.real_sites.items():
             pair = rw.window_pair(ws, result.bundle(spec), cfg)
             if pair is not None:
@@ -432,7 +455,8 @@ def _real_windows(
         atomic_write_text(tmp / REAL_MARKER, json.dumps(summary, indent=1) + "\n")
         table = rw.render_table(result.records)
         atomic_write_text(tmp / "real_windows.md", rw.render_markdown(result.records, summary))
-    console.print("Real KITTI scans, SemanticKITTI ground-truth labels; each window one query")
+    how = "labels by the segmenter" if labels == "auto" else "SemanticKITTI ground-truth labels"
+    console.print(f"Real KITTI scans, {how}; each window one query")
     console.print(table, highlight=False, soft_wrap=True)
     console.print(rw.render_ratios(summary), highlight=False, soft_wrap=True)
     console.print(f"real windows written to {out}")
@@ -480,6 +504,7 @@ def demo(
     a headline and the tables (in full: OUT/report/tables.md). OUT/run and OUT/sequence are
     what `interkey evaluate` takes, OUT/report/evo what `evo_ape tum` takes; the last lines
     print both commands."""
+    from ..bounds import check_route_length
     from ..datasets.sim import SimulatedSequence
     from ..evaluation import accuracy as bm
     from ..exports import write_evo_files
@@ -492,6 +517,7 @@ def demo(
     from ..sim.town import write_town
 
     cfg = load_config(config)
+    check_route_length(length)
     if seed is not None:
         cfg = cfg.replace(sim=dataclasses.replace(cfg.sim, seed=seed))
     seed = cfg.sim.seed

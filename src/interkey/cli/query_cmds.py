@@ -17,6 +17,7 @@ from .run_cmds import (
     GeorefOption,
     GroundTruthTopicOption,
     LabelFieldOption,
+    LabelMapOption,
     LabelsOption,
     OdometryFrameOption,
     OdometryTopicOption,
@@ -62,6 +63,7 @@ def query(
     ),
     odometry_frame: str | None = OdometryFrameOption,
     label_field: str | None = LabelFieldOption,
+    label_map: str | None = LabelMapOption,
     cloud_topic: str | None = CloudTopicOption,
     odometry_topic: str | None = OdometryTopicOption,
     ground_truth_topic: str | None = GroundTruthTopicOption,
@@ -106,7 +108,7 @@ def query(
     seq = read_sequence(
         sequence, fmt=fmt, labels=labels, odometry=odometry, odometry_frame=odometry_frame,
         label_field=label_field, cloud_topic=cloud_topic, odometry_topic=odometry_topic,
-        ground_truth_topic=ground_truth_topic, georef=georef,
+        ground_truth_topic=ground_truth_topic, georef=georef, label_map=label_map,
     )  # fmt: skip
     if wanted[-1] >= len(seq):
         raise InterkeyError(f"--frames: frame {wanted[-1]} is beyond sequence {seq.name} ({len(seq)} frames)")
@@ -276,12 +278,14 @@ def _map_keypoint(database: Database, index: int, map_path: Path | None) -> tupl
     from ..osm.imprint import map_sites
     from ..osm.read import read_map
 
-    path = Path(map_path if map_path is not None else database.source)
-    if not path.is_file():
-        raise InterkeyError(f"{path}: the database's map is not there; pass --map for the picture")
-    database.check_map(path)
+    found = (Path(map_path), None) if map_path is not None else database.map_inputs()
+    if found is None or not found[0].is_file():
+        where = map_path if map_path is not None else database.source
+        raise InterkeyError(f"{where}: the database's map is not there; pass --map for the picture")
+    path, buildings = found
+    database.check_map(path, buildings=buildings)
     cfg = database.resolved_config()
-    data = read_map(path, projection=database.projection)
+    data = read_map(path, buildings=buildings, projection=database.projection)
     node = int(database.node_id[index])
     (site,) = map_sites(data, cfg, node_ids=[node])
     desc = get_method(database.method, cfg).describe(site)

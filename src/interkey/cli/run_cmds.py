@@ -18,6 +18,7 @@ import typer
 from ..datasets.readers import FORMATS, SequenceOptions, open_sequence
 from ..errors import InterkeyError
 from .app import ConfigOption, ForceOption, app, console, load_config, out_option, progress_bar
+from .odometry_cmds import OnFailureOption
 
 if TYPE_CHECKING:
     from ..config import Config
@@ -43,13 +44,21 @@ FormatOption = typer.Option(
 LabelsOption = typer.Option(
     None,
     "--labels",
-    help="kitti, kitti360: folder of .label files (e.g. RangeNet++ output) instead of DIR/labels.",
+    help="kitti, kitti360: folder of .label files (e.g. RangeNet++ output) instead of DIR/labels; "
+    "'auto' (every format): segment each scan with the shipped model, no labels needed.",
+)
+LabelMapOption = typer.Option(
+    None,
+    "--label-map",
+    help="Translate the labels' ids to SemanticKITTI raw ids: a YAML file or a preset (semantickitti, "
+    "semantickitti-learning, nuscenes-lidarseg, semanticposs, waymo).",
 )
 OdometryOption = typer.Option(
     None,
     "--odometry",
-    help="Odometry pose file, KITTI (12 columns, in --odometry-frame) or TUM (8 columns, LiDAR frame); "
-    "default DIR/odometry.txt; 'ground-truth' uses the ground truth.",
+    help="Odometry pose file, KITTI (12 columns, in --odometry-frame) or TUM (8 columns, LiDAR frame, "
+    "matched by time); default DIR/odometry.txt; 'ground-truth' uses the ground truth; 'kiss-icp' "
+    "computes it from the scans (pip install 'interkey\\[odometry]').",
 )
 OdometryFrameOption = typer.Option(
     None,
@@ -86,8 +95,12 @@ def read_sequence(
     odometry_topic: str | None = None,
     ground_truth_topic: str | None = None,
     georef: Path | None = None,
+    on_failure: str = "coast",
+    label_map: str | None = None,
 ) -> ScanSequence:
-    """The sequence of the command's options (checked here, since typer passes them as text)."""
+    """The sequence of the command's options (checked here, since typer passes them as text).
+    ``--odometry kiss-icp`` computes the odometry from the scans first
+    (:func:`~interkey.cli.odometry_cmds.with_kiss_icp`, ``on_failure`` as there)."""
     if fmt is not None and fmt not in FORMATS:
         raise InterkeyError(f"--format: unknown format {fmt!r} (choose from {', '.join(FORMATS)})")
     if odometry_frame is not None and odometry_frame not in ("camera", "lidar"):
@@ -95,8 +108,18 @@ def read_sequence(
     options = SequenceOptions(
         labels=labels, odometry=odometry, odometry_frame=odometry_frame, label_field=label_field,  # type: ignore[arg-type]
         cloud_topic=cloud_topic, odometry_topic=odometry_topic, ground_truth_topic=ground_truth_topic,
-        georef=georef,
+        georef=georef, label_map=label_map,
     )  # fmt: skip
+    if odometry in ("kiss-icp", "from-scans"):
+        from .odometry_cmds import with_kiss_icp
+
+        if odometry == "from-scans":  # datasets.odometry.FROM_SCANS: no odometry, not for a run
+            raise InterkeyError("--odometry from-scans is internal; pass --odometry kiss-icp")
+
+        def open_with(odo: str) -> ScanSequence:
+            return open_sequence(sequence, format=fmt, options=replace(options, odometry=odo))  # type: ignore[arg-type]
+
+        return with_kiss_icp(open_with, on_failure=on_failure)
     return open_sequence(sequence, format=fmt, options=options)  # type: ignore[arg-type]
 
 
@@ -112,6 +135,7 @@ def localize(
     odometry: str | None = OdometryOption,
     odometry_frame: str | None = OdometryFrameOption,
     label_field: str | None = LabelFieldOption,
+    label_map: str | None = LabelMapOption,
     cloud_topic: str | None = CloudTopicOption,
     odometry_topic: str | None = OdometryTopicOption,
     prior: str | None = typer.Option(
@@ -135,6 +159,7 @@ def localize(
     map_file: Path | None = typer.Option(
         None, "--map", help="OSM or GeoJSON map for --method osm-context (its buildings and roads)."
     ),
+    on_failure: str = OnFailureOption,
     config: Path | None = ConfigOption,
     force: bool = ForceOption,
 ) -> None:
@@ -166,6 +191,7 @@ def localize(
             seq = read_sequence(
                 sequence, fmt=fmt, labels=labels, odometry=odometry, odometry_frame=odometry_frame,
                 label_field=label_field, cloud_topic=cloud_topic, odometry_topic=odometry_topic,
+                on_failure=on_failure, label_map=label_map,
             )  # fmt: skip
             _localize_osm_context(map_file, seq, out, cfg)
             return
@@ -179,6 +205,7 @@ def localize(
         seq = read_sequence(
             sequence, fmt=fmt, labels=labels, odometry=odometry, odometry_frame=odometry_frame,
             label_field=label_field, cloud_topic=cloud_topic, odometry_topic=odometry_topic,
+            on_failure=on_failure, label_map=label_map,
         )  # fmt: skip
         prior_xy = None
         if prior is not None:
@@ -193,14 +220,16 @@ def localize(
             raise InterkeyError("--prior-radius: needs --prior LAT,LON")
         with progress_bar("localizing") as progress:
             result = run(seq, database, cfg, prior_xy=prior_xy, progress=progress)
-        write_run(out, result, cfg, database, seq, db_path=db)
+        write_run(out, result, cfg, database, seq, db_path=db, extra_files=_kiss_file(seq))
     accepted = sum(r.accepted for r in result.queries)
     localized = int((result.source >= 0).sum())
     counts = WindowCounts.of(result.queries)
     console.print(f"run written to {out}")
+    if _kiss_file(seq):
+        console.print(f"odometry: KISS-ICP, kept as {out / 'odometry.txt'}")
     typer.echo(f"{counts}, accepted: {accepted}, localized_frames: {localized}/{len(seq)}")
     if localized == 0:
-        frame = getattr(seq, "odometry_frame", None)
+        frame = None if _kiss_file(seq) else getattr(seq, "odometry_frame", None)  # KISS-ICP: TUM, LiDAR
         log.warning(
             "no frame was localized (%s, accepted: %d): check that the map covers the drive, the "
             "labels, and the odometry's convention (--odometry-frame%s)",
@@ -225,11 +254,18 @@ def _localize_osm_context(map_file: Path | None, seq: ScanSequence, out: Path, c
     with progress_bar("OSM Context: keyframes") as progress:
         res = osm_context.localize_sequence(seq, osm_map, cfg, progress=progress)
     result = RunResult(queries=(), poses=res.poses, source=res.source, method=LOCALIZERS[0])
-    write_run(out, result, cfg, None, seq, projection=data.projection, map_path=map_file)
+    extra = _kiss_file(seq)
+    write_run(out, result, cfg, None, seq, projection=data.projection, map_path=map_file, extra_files=extra)
     localized = int((result.source >= 0).sum())
     console.print(f"run written to {out}")
     kf = len(res.keyframes)
     typer.echo(f"OSM poses: {len(osm_map)}  keyframes: {kf}  localized_frames: {localized}/{len(seq)}")
+
+
+def _kiss_file(seq: ScanSequence) -> dict[str, str]:
+    """The run folder's ``odometry.txt`` where ``--odometry kiss-icp`` computed the odometry."""
+    text = getattr(seq, "kiss_odometry", None)
+    return {"odometry.txt": text} if text is not None else {}
 
 
 def _parse_latlon(text: str) -> tuple[float, float]:

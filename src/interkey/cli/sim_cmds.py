@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 import typer
 
+from ..bounds import check_route_length
 from ..config import SimConfig
 from ..errors import InterkeyError
 from .app import (
@@ -87,6 +88,8 @@ def sim(
     from ..sim.export import EXPORT_MARKER, write_kitti
 
     cfg = load_config(config)
+    if route == "random":
+        check_route_length(length)
     if seed is not None:
         cfg = cfg.replace(sim=dataclasses.replace(cfg.sim, seed=seed))
     route_file = Path(route) if route not in ("random", "kitti") else None

@@ -11,10 +11,9 @@ node id into the :class:`~interkey.database.Database` the one-process build make
 from __future__ import annotations
 
 import logging
-import tempfile
 import time
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,7 @@ from ..methods import get_method
 from ..osm.read import is_building_record, iter_map_records, map_files, map_sha256, no_buildings_message
 from ..progress import ProgressFn
 from .ikdb import _SITE_ARRAYS, Database, database_from_tables
-from .tiles import Split, TileGrid, TileResult, describe_tile, split_records
+from .tiles import Split, TileGrid, TileResult, describe_tile, spill_folder, split_records
 
 log = logging.getLogger(__name__)
 
@@ -71,9 +70,10 @@ def build_tiled(
     tiles are split into a temporary folder in ``work_dir`` (default: the system's).
     ``progress(done, total)`` counts tiles, ``split_progress(done, 0)`` the records split.
 
-    The database records the map's building count and the SHA-256 of its file(s)
-    (:func:`interkey.osm.read.map_sha256`). A map without buildings is built with the warning
-    of :func:`interkey.osm.read.no_buildings_message` (logged once the build succeeded), or with
+    The database records the map's building count, the SHA-256 of its file(s)
+    (:func:`interkey.osm.read.map_sha256`) and their absolute paths (``map_paths``). A map without
+    buildings is built with the warning of :func:`interkey.osm.read.no_buildings_message` (logged
+    once the build succeeded), or with
     ``require_buildings`` refused with a :class:`MapError` right after the split, before any tile
     is described."""
     path = Path(map_path)
@@ -85,6 +85,7 @@ def build_tiled(
     files = map_files(path, buildings=buildings)
     buildings_file = files[1] if len(files) > 1 else None
     n_buildings = 0
+    map_warnings: list[str] = []  # the direct reader's, logged once the build succeeded
 
     def counted(records: Iterable[Any]) -> Iterator[Any]:
         nonlocal n_buildings
@@ -92,9 +93,9 @@ def build_tiled(
             n_buildings += is_building_record(rec)
             yield rec
 
-    with tempfile.TemporaryDirectory(prefix=".interkey-tiles-", dir=work_dir) as tmp:
+    with spill_folder(work_dir) as tmp:
         t0 = time.perf_counter()
-        records = counted(iter_map_records(path, buildings=buildings))
+        records = counted(iter_map_records(path, buildings=buildings, warnings=map_warnings))
         split = split_records(records, grid, Path(tmp), progress=split_progress)
         split_seconds = time.perf_counter() - t0
         if split.roads == 0:
@@ -111,6 +112,10 @@ def build_tiled(
         results, cfg, grid=grid, projection=projection, source=source, method=method,
         map_buildings=n_buildings, map_sha256=sha256,
     )  # fmt: skip
+    # Absolute: the map is found again from any folder (Database.map_inputs), ``source`` stays as given.
+    db = replace(db, map_paths=tuple(str(f.resolve()) for f in files))
+    for text in map_warnings:
+        log.warning("%s", text)
     if n_buildings == 0:
         log.warning("%s", no_buildings_message(path, buildings_file))
     peak: dict[int, float] = {}
@@ -137,25 +142,18 @@ def _run(
             if progress is not None:
                 progress(done, len(keys))
         return out
-    from dask.distributed import Client, as_completed
+    from dask.distributed import as_completed
 
-    from ..cluster import local_cluster, quiet_close
+    from ..cluster import cluster_client
 
-    cluster = local_cluster(workers) if scheduler is None else None
-    try:
-        with Client(cluster if cluster is not None else scheduler) as client:
-            futures = client.map(task, keys, paths, pure=False)
-            out = []
-            for done, fut in enumerate(as_completed(futures), start=1):
-                out.append(fut.result())
-                if progress is not None:
-                    progress(done, len(keys))
-            if cluster is not None:
-                quiet_close(client)
-            return out
-    finally:
-        if cluster is not None:
-            cluster.close()
+    with cluster_client(workers, scheduler=scheduler) as client:
+        futures = client.map(task, keys, paths, pure=False)
+        out = []
+        for done, fut in enumerate(as_completed(futures), start=1):
+            out.append(fut.result())
+            if progress is not None:
+                progress(done, len(keys))
+        return out
 
 
 def merge_tiles(

@@ -122,6 +122,7 @@ class Database:
     tiles: dict[str, Any] | None = None
     map_buildings: int | None = None
     map_sha256: str | None = None
+    map_paths: tuple[str, ...] | None = None
     search: SearchIndex | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
@@ -151,6 +152,22 @@ class Database:
         reasons = [str(r) for r in self.site_reason if str(r)]
         return dict(Counter(reasons).most_common())
 
+    def map_inputs(self) -> tuple[Path, Path | None] | None:
+        """The map file (and the buildings file) to read this database's map from again, or None
+        when it is not there: the absolute paths `interkey build-db` recorded (``map_paths``), so
+        that a database built with a relative map path finds its map from any folder; for a file
+        of an older interkey, ``source`` (relative to the current folder, as it was given). Either
+        way :meth:`check_map` then proves the file is the one the database was built from."""
+        if self.map_paths:
+            files = [Path(p) for p in self.map_paths]
+        elif self.source:
+            files = [Path(self.source)]
+        else:
+            return None
+        if not files[0].is_file():
+            return None
+        return files[0], (files[1] if len(files) > 1 else None)
+
     def check_map(self, path: str | Path, *, buildings: str | Path | None = None) -> None:
         """Refuse the map ``path`` (with its ``buildings`` file, or its GeoJSON sibling) when this
         database recorded the SHA-256 of the map it was built from and these files differ from it:
@@ -173,8 +190,9 @@ class Database:
         ``symmetric_share`` is the share of described intersections judged symmetric (each gives
         one keypoint per branch); ``symmetric_keypoints`` counts their keypoints; ``no_keypoint``
         is the number of intersections without a keypoint, with the counts by reason;
-        ``buildings`` and ``map_hash`` (``sha256:<hex>``) are the map's at build time, ``unknown``
-        where the file does not say; ``describe.<key>`` the describe settings it was built with."""
+        ``buildings``, ``map_hash`` (``sha256:<hex>``) and ``map_files`` (absolute paths) are the
+        map's at build time, ``unknown`` where the file does not say; ``describe.<key>`` the
+        describe settings it was built with."""
         n_sites = len(self.site_node_id)
         described = int(np.count_nonzero(self.site_keypoints > 0))
         sym_sites = len(np.unique(self.node_id[self.symmetric]))
@@ -189,6 +207,7 @@ class Database:
             "keypoints": str(len(self)),
             "buildings": "unknown" if self.map_buildings is None else str(self.map_buildings),
             "map_hash": "unknown" if self.map_sha256 is None else f"sha256:{self.map_sha256}",
+            "map_files": "unknown" if not self.map_paths else ", ".join(self.map_paths),
             "descriptor_bytes": str(self.nbytes),
             "symmetric_share": f"{sym_sites / described:.3f}" if described else "0.000",
             "symmetric_keypoints": str(int(np.count_nonzero(self.symmetric))),
@@ -216,7 +235,11 @@ class Database:
             "config": self.config,
             "grid": {"cell_m": index.cell_m, "origin": list(index.origin), "n_cols": index.n_cols},
             "tiles": self.tiles,
-            "map": {"buildings": self.map_buildings, "sha256": self.map_sha256},
+            "map": {
+                "buildings": self.map_buildings,
+                "sha256": self.map_sha256,
+                "paths": None if self.map_paths is None else list(self.map_paths),
+            },
             "interkey_version": __version__,
         }
         arrays = {name: np.asarray(getattr(self, name)) for name in (*_KEYPOINT_ARRAYS, *_SITE_ARRAYS)}
@@ -409,7 +432,7 @@ def _assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], p: Path) -> D
         )
     if not isinstance(meta["config"], dict) or not isinstance(meta["projection"], dict):
         raise DatabaseError(f"{p}: corrupt database metadata (config or projection is not an object)")
-    map_buildings, map_sha256 = _map_meta(meta.get("map"))
+    map_buildings, map_sha256, map_paths = _map_meta(meta.get("map"))
     return Database(
         method=method,
         projection=Projection.from_dict(meta["projection"], source="its metadata"),
@@ -418,6 +441,7 @@ def _assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], p: Path) -> D
         schema_version=int(meta["schema_version"]),
         map_buildings=map_buildings,
         map_sha256=map_sha256,
+        map_paths=map_paths,
         **out,
     )
 
@@ -425,20 +449,23 @@ def _assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], p: Path) -> D
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 
 
-def _map_meta(entry: Any) -> tuple[int | None, str | None]:
-    """``(buildings, sha256)`` of the metadata's ``map`` entry; absent or null: unknown (the
-    caller turns the ``ValueError`` of a malformed entry into a corrupt-database error)."""
+def _map_meta(entry: Any) -> tuple[int | None, str | None, tuple[str, ...] | None]:
+    """``(buildings, sha256, paths)`` of the metadata's ``map`` entry; absent or null: unknown
+    (the caller turns the ``ValueError`` of a malformed entry into a corrupt-database error)."""
     if entry is None:
-        return None, None
+        return None, None, None
     buildings = entry.get("buildings") if isinstance(entry, dict) else None
     sha256 = entry.get("sha256") if isinstance(entry, dict) else None
+    paths = entry.get("paths") if isinstance(entry, dict) else None
     if (
         not isinstance(entry, dict)
         or not (buildings is None or (type(buildings) is int and buildings >= 0))
         or not (sha256 is None or (isinstance(sha256, str) and _SHA256.fullmatch(sha256)))
+        or not (paths is None or (isinstance(paths, list) and 1 <= len(paths) <= 2))
+        or not all(isinstance(p, str) and p for p in paths or ())
     ):
-        raise ValueError(f"map metadata {brief(entry)} is not a building count and a SHA-256")
-    return buildings, sha256
+        raise ValueError(f"map metadata {brief(entry)} is not a building count, a SHA-256 and paths")
+    return buildings, sha256, None if paths is None else tuple(paths)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,6 +22,12 @@ variants are reduced to their minimum per row -- four variants at a time share e
 so four cost about as much as one -- and for the few rows that rank, the first variant reaching
 that minimum is found again and reported.
 
+With variants that come in groups sharing a lower bound of their distances (Scan Context: the
+60 sector shifts of one description, bounded by the set cells per ring, which no shift changes),
+:meth:`SearchIndex.topk_bounded` compares the rows of the smallest bounds first and then skips
+every row whose bound exceeds the k-th distance found: the same top-k, without comparing the rows
+that cannot rank.
+
 All kernels are numba functions compiled once per word count W (and cached on disk); they release
 the GIL, so a batch of queries runs on several threads.
 """
@@ -51,6 +57,8 @@ _OBITS = np.uint64(16)
 distances, the first variant (a query has at most 65535 variants)."""
 _OMASK = np.uint64((1 << 16) - 1)
 _NONE = np.uint64(1 << 62)
+_CHUNK = 256
+"""Rows the bounded search gathers and compares at a time (:meth:`SearchIndex.topk_bounded`)."""
 
 
 @intrinsic
@@ -89,51 +97,26 @@ def _offer(d, idx, o, best_d, best_i, best_o, filled):  # type: ignore[no-untype
     return filled
 
 
+@njit(nogil=True, cache=True, inline="always")
+def _offer_packed(best, thr, idx, best_d, best_i, best_o, filled):  # type: ignore[no-untyped-def]
+    """:func:`_offer` of a row's running minimum ``best`` (``distance << 16 | variant``) when its
+    distance is within ``thr``, the current k-th; returns the new fill count."""
+    d = np.int64(best >> _OBITS)
+    if d > thr:
+        return filled
+    return _offer(d, idx, np.int64(best & _OMASK), best_d, best_i, best_o, filled)
+
+
 @functools.cache
-def _kernels(n_words: int) -> tuple[Callable[..., int], Callable[..., int]]:
+def _kernels(n_words: int) -> tuple[Callable[..., int], Callable[..., int], Callable[..., int]]:
     """The scan kernels specialised to W = ``n_words`` (a compile-time constant, so that the word
-    loop is unrolled and the row loop vectorised)."""
+    loop is unrolled and the row loop vectorised).
+
+    Each kernel is one function with no compiled helper in its closure: a kernel whose closure
+    holds another compiled function gets a new on-disk cache key in every process (the callee
+    pickles with an identity of its own), so it was compiled again by each process, seconds per
+    benchmark job."""
     W = n_words
-
-    @njit(nogil=True, cache=True, boundscheck=False)
-    def block_one(blk, q, m, out):  # type: ignore[no-untyped-def]
-        # out[i] = H(row i, q[0]) for the rows 0..m-1 of one block.
-        for i in range(m):
-            s = np.uint64(0)
-            for w in range(W):
-                s += _popcount(blk[w, i] ^ q[0, w])
-            out[i] = s
-
-    @njit(nogil=True, cache=True, boundscheck=False)
-    def block_four(blk, q, m, out):  # type: ignore[no-untyped-def]
-        # out[i] = min over variants of H(row i, q[k]); q has a multiple of 4 rows. Four variants
-        # share each loaded word in registers: four queries cost about one pass.
-        for i in range(m):
-            out[i] = _NONE
-        for g in range(0, q.shape[0], 4):
-            for i in range(m):
-                s0 = np.uint64(0)
-                s1 = np.uint64(0)
-                s2 = np.uint64(0)
-                s3 = np.uint64(0)
-                for w in range(W):
-                    x = blk[w, i]
-                    s0 += _popcount(x ^ q[g, w])
-                    s1 += _popcount(x ^ q[g + 1, w])
-                    s2 += _popcount(x ^ q[g + 2, w])
-                    s3 += _popcount(x ^ q[g + 3, w])
-                out[i] = min(out[i], min(min(s0, s1), min(s2, s3)))
-
-    @njit(nogil=True, cache=True, boundscheck=False)
-    def first_variant(blk, lane, q, d):  # type: ignore[no-untyped-def]
-        # The first variant at distance d from one row (only rows that rank get here).
-        for v in range(q.shape[0]):
-            s = np.uint64(0)
-            for w in range(W):
-                s += _popcount(blk[w, lane] ^ q[v, w])
-            if np.int64(s) == d:
-                return v
-        return 0
 
     @njit(nogil=True, cache=True, boundscheck=False)
     def scan_all(blocks, n, q, perm, best_d, best_i, best_o):  # type: ignore[no-untyped-def]
@@ -148,19 +131,50 @@ def _kernels(n_words: int) -> tuple[Callable[..., int], Callable[..., int]]:
             start = b * bsize
             m = min(bsize, n - start)
             blk = blocks[b]
-            if q.shape[0] == 1:
-                block_one(blk, q, m, buf)
-            else:
-                block_four(blk, q, m, buf)
             low = _NONE
-            for j in range(m):  # vectorised: most blocks hold no row that ranks
-                low = min(low, buf[j])
+            if q.shape[0] == 1:
+                # buf[i] = H(row i, q[0]) for the rows 0..m-1 of the block, and their minimum in
+                # the same vectorised pass: most blocks hold no row that ranks.
+                for i in range(m):
+                    s = np.uint64(0)
+                    for w in range(W):
+                        s += _popcount(blk[w, i] ^ q[0, w])
+                    buf[i] = s
+                    low = min(low, s)
+            else:
+                # buf[i] = min over variants of H(row i, q[v]); q has a multiple of 4 rows. Four
+                # variants share each loaded word in registers: four cost about one pass.
+                for i in range(m):
+                    buf[i] = _NONE
+                for g in range(0, q.shape[0], 4):
+                    for i in range(m):
+                        s0 = np.uint64(0)
+                        s1 = np.uint64(0)
+                        s2 = np.uint64(0)
+                        s3 = np.uint64(0)
+                        for w in range(W):
+                            x = blk[w, i]
+                            s0 += _popcount(x ^ q[g, w])
+                            s1 += _popcount(x ^ q[g + 1, w])
+                            s2 += _popcount(x ^ q[g + 2, w])
+                            s3 += _popcount(x ^ q[g + 3, w])
+                        buf[i] = min(buf[i], min(min(s0, s1), min(s2, s3)))
+                for j in range(m):  # vectorised: most blocks hold no row that ranks
+                    low = min(low, buf[j])
             if np.int64(low) > thr:
                 continue
             for j in range(m):
                 d = np.int64(buf[j])
                 if d <= thr:  # ties need the row comparison in _offer
-                    v = first_variant(blk, j, q, d)
+                    # The first variant at distance d (only rows that rank get here).
+                    v = 0
+                    for u in range(q.shape[0]):
+                        s = np.uint64(0)
+                        for w in range(W):
+                            s += _popcount(blk[w, j] ^ q[u, w])
+                        if np.int64(s) == d:
+                            v = u
+                            break
                     filled = _offer(d, perm[start + j], np.int64(v), best_d, best_i, best_o, filled)
                     if filled == k:
                         thr = best_d[k - 1]
@@ -182,14 +196,145 @@ def _kernels(n_words: int) -> tuple[Callable[..., int], Callable[..., int]]:
                 for w in range(W):
                     s += _popcount(blocks[blk, w, lane] ^ q[v, w])
                 best = min(best, (s << _OBITS) | np.uint64(v))
-            d = np.int64(best >> _OBITS)
-            if d <= thr:
-                filled = _offer(d, perm[p], np.int64(best & _OMASK), best_d, best_i, best_o, filled)
+            filled = _offer_packed(best, thr, perm[p], best_d, best_i, best_o, filled)
+            if filled == k:
+                thr = best_d[k - 1]
+        return filled
+
+    @njit(nogil=True, cache=True, boundscheck=False)
+    def scan_bounded(blocks, n, rows, q, per, group, gfeat, feats, perm, best_d, best_i, best_o):  # type: ignore[no-untyped-def]
+        """Top-k over the physical positions ``rows`` (every one of the n when empty), pruned by
+        a lower bound (:meth:`SearchIndex.topk_bounded`): variants ``v`` of ``q`` come in groups
+        of ``per``, group ``v // per`` has the features ``gfeat[group[v // per]]``, and
+        ``sum |feats[p] - gfeat[u]|`` bounds from below the distance of row p to every variant
+        of a group of features u. The rows of the smallest bounds are compared first, then every
+        other row whose bound does not exceed the k-th distance found so far; a chunk of rows
+        skips a group whose bound exceeds it for all of them. Returns the number of results."""
+        bsize = blocks.shape[2]
+        k = best_d.size
+        n_rows = rows.size if rows.size else n
+        n_u, n_f = gfeat.shape
+        bound = np.empty(n_rows, np.int64)
+        top = np.int64(0)
+        for j in range(n_rows):
+            p = rows[j] if rows.size else j
+            low = np.int64(1 << 40)
+            for u in range(n_u):
+                s = np.int64(0)
+                for f in range(n_f):
+                    s += abs(np.int64(feats[p, f]) - gfeat[u, f])
+                low = min(low, s)
+            bound[j] = low
+            top = max(top, low)
+        # Counting sort by bound (small integers): the order in which rows are scanned does not
+        # change the top-k, which _offer keeps by (distance, row) whatever the order.
+        start = np.zeros(top + 2, np.int64)
+        for j in range(n_rows):
+            start[bound[j] + 1] += 1
+        for b in range(1, top + 2):
+            start[b] += start[b - 1]
+        order = np.empty(n_rows, np.int64)
+        for j in range(n_rows):
+            order[start[bound[j]]] = j
+            start[bound[j]] += 1
+        # First the chunk of rows of the smallest bounds (a k-th distance close to the final one
+        # at once), then every other row in its own order, skipping those whose bound exceeds the
+        # k-th distance found so far. Rows are gathered a chunk at a time into a block of the
+        # blocked layout and compared as in scan_all (vectorised over the chunk's rows, four
+        # variants sharing every word loaded); a group is skipped in a chunk where the bound of
+        # every row of the chunk exceeds the k-th distance.
+        filled = 0
+        thr = np.int64(1 << 40)
+        blk = np.empty((W, _CHUNK), np.uint64)
+        buf = np.empty(_CHUNK, np.uint64)
+        pos = np.empty(_CHUNK, np.int64)
+        low_u = np.empty(n_u, np.int64)
+        live = np.empty(group.size, np.bool_)
+        seeded = np.zeros(n_rows, np.bool_)
+        n_seed = min(n_rows, _CHUNK)
+        t = 0  # next row of the seed (in bound order)
+        j_next = 0  # next row of the rest (in the rows' order)
+        while True:
+            m = 0
+            for u in range(n_u):
+                low_u[u] = np.int64(1 << 40)
+            while m < _CHUNK:
+                if t < n_seed:
+                    j = order[t]
+                    t += 1
+                    seeded[j] = True
+                else:
+                    if j_next >= n_rows:
+                        break
+                    j = j_next
+                    j_next += 1
+                    if seeded[j] or bound[j] > thr:
+                        continue
+                p = rows[j] if rows.size else j
+                pos[m] = p
+                for w in range(W):
+                    blk[w, m] = blocks[p // bsize, w, p % bsize]
+                for u in range(n_u):
+                    s = np.int64(0)
+                    for f in range(n_f):
+                        s += abs(np.int64(feats[p, f]) - gfeat[u, f])
+                    low_u[u] = min(low_u[u], s)
+                m += 1
+            if m == 0:
+                break
+            for i in range(m):
+                buf[i] = _NONE
+            for g in range(group.size):
+                # A group whose bound exceeds the k-th distance for every row of the chunk holds no
+                # variant that could rank or give a ranking row's smallest distance.
+                live[g] = low_u[group[g]] <= thr
+                if not live[g]:
+                    continue
+                v = g * per
+                end = v + per
+                while v + 4 <= end:
+                    for i in range(m):
+                        s0 = np.uint64(0)
+                        s1 = np.uint64(0)
+                        s2 = np.uint64(0)
+                        s3 = np.uint64(0)
+                        for w in range(W):
+                            x = blk[w, i]
+                            s0 += _popcount(x ^ q[v, w])
+                            s1 += _popcount(x ^ q[v + 1, w])
+                            s2 += _popcount(x ^ q[v + 2, w])
+                            s3 += _popcount(x ^ q[v + 3, w])
+                        buf[i] = min(buf[i], min(min(s0, s1), min(s2, s3)))
+                    v += 4
+                while v < end:
+                    for i in range(m):
+                        s = np.uint64(0)
+                        for w in range(W):
+                            s += _popcount(blk[w, i] ^ q[v, w])
+                        buf[i] = min(buf[i], s)
+                    v += 1
+            for i in range(m):
+                d = np.int64(buf[i])
+                if d > thr:  # ties need the row comparison in _offer
+                    continue
+                # The first variant at distance d, among the groups compared (the others are
+                # farther than thr >= d from every row of the chunk).
+                first = -1
+                for u in range(q.shape[0]):
+                    if not live[u // per]:
+                        continue
+                    s = np.uint64(0)
+                    for w in range(W):
+                        s += _popcount(blk[w, i] ^ q[u, w])
+                    if np.int64(s) == d:
+                        first = u
+                        break
+                filled = _offer(d, perm[pos[i]], np.int64(first), best_d, best_i, best_o, filled)
                 if filled == k:
                     thr = best_d[k - 1]
         return filled
 
-    return scan_all, scan_rows
+    return scan_all, scan_rows, scan_bounded
 
 
 @njit(nogil=True, cache=True, boundscheck=False)
@@ -320,7 +465,7 @@ class SearchIndex:
         if len(q) > 1 and len(q) % 4:  # the four-variant kernel: pad with copies of the last one
             q = np.concatenate((q, np.repeat(q[-1:], 4 - len(q) % 4, axis=0)))
         best = _empty(k)
-        scan_all, _ = _kernels(self.n_words)
+        scan_all, _, _ = _kernels(self.n_words)
         filled = scan_all(self.blocks, len(self), q, self.perm, *best)
         return _ranked(best, filled)
 
@@ -356,8 +501,56 @@ class SearchIndex:
         """:meth:`topk` among the physical ``positions`` (M,) int64 only."""
         q = self.query_words(queries)
         best = _empty(k)
-        _, scan_rows = _kernels(self.n_words)
+        _, scan_rows, _ = _kernels(self.n_words)
         filled = scan_rows(self.blocks, np.ascontiguousarray(positions, dtype=np.int64), q, self.perm, *best)
+        return _ranked(best, filled)
+
+    def topk_bounded(
+        self,
+        queries: np.ndarray,
+        k: int,
+        per: int,
+        query_features: np.ndarray,
+        features: np.ndarray,
+        positions: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`topk` (among the physical ``positions`` (M,) int64 when given), exactly, with
+        rows pruned by a lower bound of their distance to the variants.
+
+        The variants ``queries`` (G * per, nbytes) come in G groups of ``per`` whose Hamming
+        distances to a row are bounded from below by one set of small integer features:
+        ``query_features`` (G, F) for the groups, ``features`` (N, F) for the rows in physical
+        order, the bound being their L1 distance. Scan Context's sector shifts of one
+        description are such a group with the set cells per ring as features: a shift moves
+        bits within their ring, and the Hamming distance of two rings is at least the difference
+        of their counts. A row whose bound exceeds the k-th distance found so far cannot rank
+        and is not compared, nor is a group whose bound exceeds it for a whole chunk of rows;
+        the results are :meth:`topk`'s (:meth:`topk_rows`') to the last tie."""
+        q = self.query_words(queries)
+        qf = np.asarray(query_features, dtype=np.int64)
+        if qf.ndim != 2 or len(q) != len(qf) * per:
+            raise ValueError(f"{len(q)} variants are not {len(qf)} groups of {per}")
+        if features.shape != (len(self), qf.shape[1]):
+            raise ValueError(f"features {features.shape} for {len(self)} rows of {qf.shape[1]} features")
+        # Groups of equal features share one bound (the turns of a description often have them).
+        gfeat, group = np.unique(qf, axis=0, return_inverse=True)
+        best = _empty(k)
+        if positions is not None and len(positions) == 0:
+            return _ranked(best, 0)
+        rows = np.empty(0, np.int64) if positions is None else np.ascontiguousarray(positions, dtype=np.int64)
+        _, _, scan_bounded = _kernels(self.n_words)
+        filled = scan_bounded(
+            self.blocks,
+            len(self),
+            rows,
+            q,
+            int(per),
+            np.ascontiguousarray(group.reshape(-1), dtype=np.int64),
+            np.ascontiguousarray(gfeat),
+            features,
+            self.perm,
+            *best,
+        )
         return _ranked(best, filled)
 
     def physical(self, rows: np.ndarray) -> np.ndarray:

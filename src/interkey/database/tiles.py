@@ -25,12 +25,19 @@ How a map is tiled (``docs/scale.md``):
 
 from __future__ import annotations
 
+import json
+import logging
 import math
 import os
 import pickle
+import re
 import resource
+import shutil
+import socket
 import sys
+import tempfile
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,8 +46,10 @@ import numpy as np
 
 from ..config import Config
 from ..errors import InterkeyError, MapError
-from ..geo import Projection
+from ..geo import Projection, map_projection
 from ..progress import ProgressFn
+
+log = logging.getLogger(__name__)
 
 _DEG_LAT_M = 110_000.0
 """A conservative (short) length of one degree of latitude, metres (it is 110 574 m or more)."""
@@ -135,7 +144,7 @@ class Split:
         """Frame G of the whole map: the projection the one-process reader would choose."""
         if not math.isfinite(self.lat_range[0]):
             raise MapError(f"{source}: no node of the map has a location")
-        return Projection.centred_on(np.array(self.lat_range), np.array(self.lon_range))
+        return map_projection(self.lat_range, self.lon_range, source=source)
 
 
 def record_latlon(record: Any) -> np.ndarray:
@@ -182,9 +191,117 @@ def split_records(
 def _flush(pending: dict[tuple[int, int], list[Any]], split: Split, out_dir: Path) -> None:
     for key, recs in pending.items():
         path = split.files.setdefault(key, out_dir / f"tile_{key[0]}_{key[1]}.pkl")
-        with open(path, "ab") as fh:
-            pickle.dump(recs, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            with open(path, "ab") as fh:
+                pickle.dump(recs, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        except OSError as exc:
+            # A write error carries no file name (ENOSPC, EFBIG under `ulimit -f`: Python ignores
+            # SIGXFSZ): name the file, and where to split instead.
+            raise InterkeyError(
+                f"{path}: cannot write the map's tile ({exc.strerror or exc}); free space in "
+                f"{out_dir.parent} or give another folder with --work-dir"
+            ) from None
     pending.clear()
+
+
+# ---------------------------------------------------------------------------------------------
+# The spill folder: ours, removed on every way out, and found again after a SIGKILL
+# ---------------------------------------------------------------------------------------------
+
+SPILL_PREFIX = ".interkey-tiles-"
+SPILL_MARKER = "interkey-tiles.json"
+"""The file in every spill folder that says whose it is: ``{"kind": "interkey-tiles", "pid",
+"host", "start"}`` (``start``: the process's start time in clock ticks since boot, from
+``/proc/PID/stat``, so that a reused pid is not taken for the writer)."""
+_SPILL_FILE = re.compile(r"tile_-?[0-9]+_-?[0-9]+\.pkl")
+
+
+@contextmanager
+def spill_folder(work_dir: str | Path | None) -> Iterator[Path]:
+    """A new spill folder ``.interkey-tiles-XXXX`` in ``work_dir`` (default: the system's
+    temporary folder) holding :data:`SPILL_MARKER`, removed when the block ends however it ends
+    (an exception, Ctrl-C, SIGTERM, SIGHUP). Folders that earlier builds killed with SIGKILL
+    left there are removed first (:func:`remove_stale_spills`)."""
+    parent = Path(work_dir) if work_dir is not None else Path(tempfile.gettempdir())
+    remove_stale_spills(parent)
+    tmp = Path(tempfile.mkdtemp(prefix=SPILL_PREFIX, dir=parent))
+    try:
+        marker = {"kind": "interkey-tiles", "pid": os.getpid(), "host": socket.gethostname()}
+        marker["start"] = _process_start(os.getpid())
+        try:
+            (tmp / SPILL_MARKER).write_text(json.dumps(marker), encoding="utf-8")
+        except OSError as exc:  # a write error names no file (ENOSPC, EFBIG)
+            raise InterkeyError(
+                f"{tmp / SPILL_MARKER}: cannot write ({exc.strerror or exc}); free space in {parent} "
+                "or give another folder with --work-dir"
+            ) from None
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def remove_stale_spills(parent: Path) -> list[Path]:
+    """Remove the spill folders in ``parent`` that are provably ours and stale, with one warning
+    each; returns them. A folder is removed only when its marker says it was written by an interkey
+    build on this host whose process no longer runs (no such pid, or a pid of a process started at
+    another time) and it holds nothing but the marker and tile files; anything else is left."""
+    removed = []
+    try:
+        candidates = [p for p in parent.iterdir() if p.name.startswith(SPILL_PREFIX)]
+    except OSError:
+        return removed
+    for folder in candidates:
+        owner = _stale_owner(folder)
+        if owner is None:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        log.warning(
+            "removed %s: the tile folder of an interkey build (pid %d) that no longer runs", folder, owner
+        )
+        removed.append(folder)
+    return removed
+
+
+def _stale_owner(folder: Path) -> int | None:
+    """The pid of the dead build that wrote ``folder``, or None unless that is certain."""
+    try:
+        if folder.is_symlink() or not folder.is_dir():
+            return None
+        names = [p.name for p in folder.iterdir()]
+        marker = json.loads((folder / SPILL_MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(marker, dict) or marker.get("kind") != "interkey-tiles":
+        return None
+    pid, start = marker.get("pid"), marker.get("start")
+    if type(pid) is not int or pid <= 0 or marker.get("host") != socket.gethostname():
+        return None
+    if any(n != SPILL_MARKER and not _SPILL_FILE.fullmatch(n) for n in names):
+        return None
+    if _process_alive(pid) and (start is None or _process_start(pid) in (None, start)):
+        return None
+    return pid
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process: alive
+        return True
+    return True
+
+
+def _process_start(pid: int) -> int | None:
+    """Start time of process ``pid`` in clock ticks since boot (Linux ``/proc``), or None."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    # The command name (field 2) is in parentheses and may hold spaces; field 22 is the start.
+    fields = stat[stat.rfind(")") + 2 :].split()
+    return int(fields[19]) if len(fields) > 19 and fields[19].isdigit() else None
 
 
 def read_spill(path: Path) -> Iterator[Any]:

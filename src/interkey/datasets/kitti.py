@@ -36,6 +36,7 @@ from typing import Literal
 import numpy as np
 
 from ..errors import InputFileError, SequenceError
+from ..fileio import not_a_file
 from ..formats import kitti as kf
 from ..geo import Georeference
 from ..types import Scan
@@ -119,6 +120,7 @@ class KittiSequence(StoredPoses):
             odometry, raw_times, times_path, odometry_frame
         )
         self._times = raw_times - raw_times[0]
+        self.stamps = raw_times  # the clock of TUM odometry: times.txt as written
         self._georef = self._load_georef(georef)
 
     # -- ScanSequence protocol ---------------------------------------------------------------
@@ -135,6 +137,18 @@ class KittiSequence(StoredPoses):
     def has_scan(self, k: int) -> bool:
         """Whether frame k's scan file exists (its labels are checked only by :meth:`scan`)."""
         return self.scan_path(k).is_file()
+
+    def unreadable_scans(self) -> dict[int, str]:
+        """Frames whose scan entry exists but is no scan file, and what it is (``"a folder"``,
+        ``"a FIFO"``, ``"a symlink loop"``, ``"a dangling link"``, ...: :func:`~interkey.fileio.not_a_file`);
+        :func:`~interkey.lidar.keyframes.sequence_keyframes` says so, since such a frame is taken
+        as a frame without a scan."""
+        out = {}
+        for k in range(len(self)):
+            what = not_a_file(self.scan_path(k))
+            if what is not None:
+                out[k] = what
+        return out
 
     def scan(self, k: int) -> Scan:
         """Read frame k's points and labels.

@@ -141,6 +141,7 @@ class Kitti360Sequence(StoredPoses):
             self.ground_truth_path = None
         frame_ns = scan_ns[self.frame_ids]
         self._times = (frame_ns - frame_ns[0]) / 1e9
+        self.stamps = frame_ns / 1e9  # Unix seconds, one clock a TUM odometry file may use
         self._odometry, self.odometry_path = self._load_odometry(odometry, odometry_frame, scan_ns, frame_ns)
 
     # -- Sequence protocol ----------------------------------------------------------------------

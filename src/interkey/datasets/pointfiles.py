@@ -89,6 +89,7 @@ class PointFolderSequence(StoredPoses):
         self.name = name if name is not None else self.path.resolve().name
         raw_times = self._read_times()
         self._times = raw_times - raw_times[0]
+        self.stamps = raw_times  # the clock of TUM odometry: times.txt or the names' stamps
         gt_path = self.path / "poses.txt"
         self._ground_truth = load_poses(gt_path, times=raw_times) if gt_path.is_file() else None
         self.ground_truth_path = gt_path if gt_path.is_file() else None
@@ -257,9 +258,15 @@ def read_ply(path: Path) -> dict[str, np.ndarray]:
     return {p.name: np.asarray(vertex[p.name]) for p in vertex.properties}
 
 
-def scan_from_fields(fields: Mapping[str, np.ndarray], *, label_field: str, source: str | Path) -> Scan:
+def scan_from_fields(
+    fields: Mapping[str, np.ndarray], *, label_field: str | None, source: str | Path
+) -> Scan:
     """A :class:`Scan` from per-point fields (name -> (P,) array): x, y, z, the label field and,
-    where present, an intensity (:data:`INTENSITY_FIELDS`). Used by every point-cloud reader."""
+    where present, an intensity (:data:`INTENSITY_FIELDS`). Used by every point-cloud reader.
+    ``label_field=None``: the cloud has no labels (all 0; ``--labels auto`` makes them)."""
+    if label_field is None:
+        label_field = "label"
+        fields = {**fields, label_field: np.zeros(len(np.asarray(fields.get("x", ())).ravel()), np.uint32)}
     missing = [f for f in ("x", "y", "z", label_field) if f not in fields]
     if missing:
         raise InputFileError(

@@ -34,7 +34,11 @@ BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 class SequenceOptions:
     """What a user may say about an input beyond its path (``None``: the reader's default).
 
-    * ``labels`` -- folder of SemanticKITTI ``.label`` files (kitti, kitti360).
+    * ``labels`` -- folder of SemanticKITTI ``.label`` files (kitti, kitti360), or ``"auto"``:
+      every scan segmented by the shipped model (:mod:`interkey.segment`; every format, no labels
+      read).
+    * ``label_map`` -- a label map (preset name or YAML file) translating the labels' ids to
+      SemanticKITTI raw ids (every format; :mod:`interkey.segment.label_maps`).
     * ``odometry`` -- pose file or ``"ground-truth"`` (kitti, kitti360, pcd, ply).
     * ``odometry_frame`` -- ``"camera"`` or ``"lidar"``: convention of 12-column odometry
       (kitti: camera by default; kitti360, pcd, ply: lidar).
@@ -51,6 +55,7 @@ class SequenceOptions:
     odometry_topic: str | None = None
     ground_truth_topic: str | None = None
     georef: Path | None = None
+    label_map: str | None = None
 
 
 _APPLIES: dict[Format, tuple[str, ...]] = {
@@ -98,6 +103,10 @@ def open_sequence(
     if fmt not in FORMATS:
         raise InterkeyError(f"unknown input format {fmt!r} (known: {', '.join(FORMATS)})")
     opts = options or SequenceOptions()
+    if (opts.labels is not None and str(opts.labels) == "auto") or opts.label_map is not None:
+        from ..segment.sequence import relabelled
+
+        return relabelled(lambda o: open_sequence(path, format=fmt, options=o), opts)
     given = {f.name: getattr(opts, f.name) for f in fields(opts) if getattr(opts, f.name) is not None}
     stray = [k for k in given if k not in _APPLIES[fmt]]
     if stray:

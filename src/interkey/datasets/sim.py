@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bounds import check_route_length
 from ..config import SimConfig
 from ..errors import InterkeyError
 from ..formats import kitti as kf
@@ -125,7 +126,9 @@ class SimulatedSequence:
         cls, data: MapData, length_m: float, cfg: SimConfig, *, name: str | None = None
     ) -> SimulatedSequence:
         """A random drive of ``length_m`` metres (:func:`~interkey.sim.routes.random_route`,
-        seeded by ``cfg.seed``), carried from the OSM centrelines into the world."""
+        seeded by ``cfg.seed``), carried from the OSM centrelines into the world; a length beyond
+        :data:`~interkey.bounds.MAX_ROUTE_M` is an :class:`~interkey.errors.InterkeyError`."""
+        check_route_length(length_m, key="route length")
         poses_map, times = random_route(data, length_m=length_m, seed=cfg.seed, cfg=cfg)
         poses = OffsetField.from_config(cfg).apply_poses(poses_map)
         world = World.build(data, cfg, clear_path=poses[:, :2])

@@ -116,19 +116,36 @@ def describe_shifted(
     assert mit.road is not None and mit.building is not None  # an ok mitigation has both
     ori = determine_orientation(mit.refined, mit.centroids, cfg.symmetry_threshold, policy)
     yaws = tuple(yaw + turn for yaw in ori.angles for turn in turns)
-    radius, res, m = cfg.outer_radius_m, mit.resolution, mit.building.shape[0]
-    road_bits = encode_turned(set_pixel_offsets(mit.road, mit.refined, res, radius), yaws, cfg)
-    # Every building pixel that any shift can bring within the radius (two pixels to spare).
-    reach = radius + max(math.hypot(*s) for s in shifts) + 2.0 * res
-    rows, cols = set_pixels_near(mit.building, mit.refined, res, reach)
+    radius = cfg.outer_radius_m
+    road_bits = encode_turned(set_pixel_offsets(mit.road, mit.refined, mit.resolution, radius), yaws, cfg)
     keypoints: list[Keypoint] = []
+    for offsets in shifted_building_offsets(mit, shifts, radius):
+        keypoints += _keypoints(road_bits | encode_turned(offsets, yaws, cfg), yaws, mit, ori.symmetric)
+    return Description(tuple(keypoints), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
+
+
+def shifted_building_offsets(
+    mit: Mitigation, shifts: tuple[tuple[float, float], ...], radius_m: float
+) -> list[np.ndarray]:
+    """For each of ``shifts`` ((dx, dy) metres, frame S), the (N_s, 2) float64 offsets from the
+    refined point of the set pixels of ``mit``'s building imprint shifted by it
+    (:func:`~.mitigate.shift_buildings`), those within ``radius_m``: what
+    :func:`~.pattern.set_pixel_offsets` gives on the shifted imprint, in the same order, with one
+    scan of the imprint for all shifts. The shifted pixels are the unshifted ones moved by whole
+    pixels (those leaving the image dropped, as the image shift drops them), converted to
+    offsets by the same arithmetic. ``mit`` must be ok (it has a refined point and imprints)."""
+    assert mit.refined is not None and mit.building is not None
+    res, m = mit.resolution, mit.building.shape[0]
+    # Every building pixel that any shift can bring within the radius (two pixels to spare).
+    reach = radius_m + max(math.hypot(*s) for s in shifts) + 2.0 * res
+    rows, cols = set_pixels_near(mit.building, mit.refined, res, reach)
+    out = []
     for shift in shifts:
         dr, dc = pixel_shift(shift, res)
         r, c = rows + dr, cols + dc
         kept = (r >= 0) & (r < m) & (c >= 0) & (c < m)
-        offsets = pixel_offsets(r[kept], c[kept], m, mit.refined, res, radius)
-        keypoints += _keypoints(road_bits | encode_turned(offsets, yaws, cfg), yaws, mit, ori.symmetric)
-    return Description(tuple(keypoints), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
+        out.append(pixel_offsets(r[kept], c[kept], m, mit.refined, res, radius_m))
+    return out
 
 
 __all__ = [
@@ -144,4 +161,5 @@ __all__ = [
     "describe_shifted",
     "determine_orientation",
     "mitigate_site",
+    "shifted_building_offsets",
 ]

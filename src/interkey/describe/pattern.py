@@ -98,6 +98,45 @@ def polar_cells_turned(
 ) -> np.ndarray:
     """:func:`polar_cells` at each of K orientations: (K, N) int64. Radii and angles of the
     points are computed once (a query described in many orientations and turns)."""
+    inside, angle, n, first, orient, half = _polar_terms(
+        offsets, radius_m, cells_per_ring, orientations_rad, centred
+    )
+    out = np.full((len(orient), len(inside)), -1, dtype=np.int64)
+    cell = np.empty((len(orient), len(angle)), dtype=np.int64)
+    _turned_cells(angle, n, first, orient, half, cell, np.zeros((0, 0), dtype=np.bool_))
+    out[:, inside] = cell
+    return out
+
+
+def polar_bits_turned(
+    offsets: np.ndarray,
+    radius_m: float,
+    cells_per_ring: np.ndarray,
+    orientations_rad: tuple[float, ...] | np.ndarray,
+    *,
+    centred: bool = False,
+) -> np.ndarray:
+    """(K, Q) bool: row k has the cells of :func:`polar_cells_turned`'s row k set (the points
+    beyond the radius dropped), Q = the layout's cells. The same cells, set in the compiled pass
+    that finds them: no (K, N) array of cell indices is made and scattered."""
+    _, angle, n, first, orient, half = _polar_terms(
+        offsets, radius_m, cells_per_ring, orientations_rad, centred
+    )
+    bits = np.zeros((len(orient), n_bits(np.asarray(cells_per_ring))), dtype=np.bool_)
+    _turned_cells(angle, n, first, orient, half, np.zeros((0, 0), dtype=np.int64), bits)
+    return bits
+
+
+def _polar_terms(
+    offsets: np.ndarray,
+    radius_m: float,
+    cells_per_ring: np.ndarray,
+    orientations_rad: tuple[float, ...] | np.ndarray,
+    centred: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """What the cell kernels read: (N,) bool the points inside the radius; for those, their
+    angles (radians), their ring's cell count and first cell index; (K,) float64 orientations;
+    the half-cell offset (0.5 centred, else 0)."""
     offsets = np.asarray(offsets, dtype=float).reshape(-1, 2)
     orient = np.asarray(orientations_rad, dtype=float).reshape(-1)
     cells = np.asarray(cells_per_ring, dtype=np.int64)
@@ -108,45 +147,59 @@ def polar_cells_turned(
     inside = ring < rings
     ring_in = ring[inside]
     angle = np.arctan2(offsets[inside, 1], offsets[inside, 0])
-    out = np.full((len(orient), len(offsets)), -1, dtype=np.int64)
-    cell = np.empty((len(orient), len(angle)), dtype=np.int64)
-    _turned_cells(angle, cells[ring_in], first[ring_in], orient, 0.5 if centred else 0.0, cell)
-    out[:, inside] = cell
-    return out
+    return inside, angle, cells[ring_in], first[ring_in], orient, 0.5 if centred else 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def _cell_turns(d: float, scale: float, half: float) -> float:  # pragma: no cover - compiled
+    """The turn count ``np.mod(d, 2 pi) * scale + half`` of an angle difference ``d``, each step
+    the one numpy does on whole arrays, in the same order: ``np.mod`` of a float (fmod, then
+    + 2 pi where the sign differs, +0 for 0), then the product and the sum."""
+    two_pi = 2.0 * math.pi
+    # fmod(d, 2 pi) without the library call where it is exact arithmetic: d itself below one
+    # period, d -+ 2 pi below two (exact by Sterbenz's lemma).
+    if -two_pi < d < two_pi:
+        phi = d
+    elif two_pi <= d < 2.0 * two_pi:
+        phi = d - two_pi
+    elif -2.0 * two_pi < d <= -two_pi:
+        phi = d + two_pi
+    else:
+        phi = np.fmod(d, two_pi)
+    if phi < 0.0:
+        phi += two_pi
+    elif phi == 0.0:
+        phi = 0.0  # +0 (numpy's copysign(0, 2 pi))
+    return phi * scale + half
 
 
 @numba.njit(cache=True)
 def _turned_cells(
-    angle: np.ndarray, n: np.ndarray, first: np.ndarray, orient: np.ndarray, half: float, out: np.ndarray
+    angle: np.ndarray,
+    n: np.ndarray,
+    first: np.ndarray,
+    orient: np.ndarray,
+    half: float,
+    out: np.ndarray,
+    bits: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """``out[k, j]``: the cell of point j (``angle`` radians, in a ring of ``n[j]`` cells that
-    starts at index ``first[j]``) at orientation ``orient[k]``. Each step is the one numpy does
-    on whole arrays, in the same order: ``np.mod`` of a float (fmod, then + 2 pi where the sign
-    differs, +0 for 0), the turn count ``phi * (n / (2 pi)) + half``, its floor modulo ``n``;
-    one compiled pass instead of five (K, N) temporaries."""
+    """The cell of point j (``angle`` radians, in a ring of ``n[j]`` cells that starts at index
+    ``first[j]``) at orientation ``orient[k]``: the turn count of :func:`_cell_turns`, its floor
+    modulo ``n``; one compiled pass instead of five (K, N) temporaries. Written as ``out[k, j]``
+    (K, N) int64, or, where ``bits`` (K, Q) bool is not empty, set as ``bits[k, cell]``."""
     two_pi = 2.0 * math.pi
     scale = np.empty(angle.shape[0])
     for j in range(angle.shape[0]):
         scale[j] = n[j] / two_pi
+    to_bits = bits.shape[0] > 0
     for k in range(orient.shape[0]):
         for j in range(angle.shape[0]):
-            d = angle[j] - orient[k]
-            # fmod(d, 2 pi) without the library call where it is exact arithmetic: d itself
-            # below one period, d -+ 2 pi below two (exact by Sterbenz's lemma).
-            if -two_pi < d < two_pi:
-                phi = d
-            elif two_pi <= d < 2.0 * two_pi:
-                phi = d - two_pi
-            elif -2.0 * two_pi < d <= -two_pi:
-                phi = d + two_pi
+            turns = _cell_turns(angle[j] - orient[k], scale[j], half)
+            cell = first[j] + int(np.floor(turns)) % n[j]
+            if to_bits:
+                bits[k, cell] = True
             else:
-                phi = np.fmod(d, two_pi)
-            if phi < 0.0:
-                phi += two_pi
-            elif phi == 0.0:
-                phi = 0.0  # +0 (numpy's copysign(0, 2 pi))
-            turns = phi * scale[j] + half
-            out[k, j] = first[j] + int(np.floor(turns)) % n[j]
+                out[k, j] = cell
 
 
 def pack_cells(cells: np.ndarray, q: int) -> np.ndarray:
@@ -225,10 +278,7 @@ def encode_turned(
     """:func:`encode` at each of K orientations (e.g. every branch's, each turned by the
     orientation refinement): (K, 36) uint8, the points' polar coordinates computed once."""
     cells = interkey_cells_per_ring(cfg.rings, cfg.base_cells)
-    idx = polar_cells_turned(
+    bits = polar_bits_turned(
         offsets, cfg.outer_radius_m, cells, orientations_rad, centred=cfg.cell_alignment == "centred"
     )
-    q = n_bits(cells)
-    bits = np.zeros((len(idx), q + 1), dtype=bool)  # column q collects the points outside (-1)
-    bits[np.arange(len(idx))[:, None], np.where(idx >= 0, idx, q)] = True
-    return np.packbits(bits[:, :q], axis=1, bitorder="big")
+    return np.packbits(bits, axis=1, bitorder="big")

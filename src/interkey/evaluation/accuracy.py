@@ -130,10 +130,12 @@ class MapBundle:
     def from_database(db: Database) -> MapBundle:
         """A bundle of one database; the map it was built from is read again where it still exists."""
         data = None
-        if db.source and Path(db.source).is_file():
+        found = db.map_inputs()
+        if found is not None:
+            source, buildings = found
             try:
-                db.check_map(db.source)  # a map changed since the build is not drawn as its map
-                data = read_map(db.source, projection=db.projection)
+                db.check_map(source, buildings=buildings)  # a map changed since the build is not drawn
+                data = read_map(source, buildings=buildings, projection=db.projection)
             except InterkeyError as exc:
                 log.warning("cannot re-read the database's map for plots: %s", exc)
         xy = np.asarray(db.site_xy, dtype=float).reshape(-1, 2)

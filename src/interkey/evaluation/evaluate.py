@@ -15,6 +15,7 @@ database's frame G through the sequence's georeference. Which queries count:
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -28,6 +29,8 @@ from . import metrics
 
 if TYPE_CHECKING:  # for the annotation only: this module stays a pure computation
     from ..query import QueryRecord
+
+log = logging.getLogger(__name__)
 
 TOP_N = 10
 
@@ -162,6 +165,8 @@ def evaluate_run(
         top1_dist[i] = r.candidates[0].distance
     truth = metrics.query_truth(query_xy, cand_xy, radius_m=radius)
     near = metrics.queries_near_map(query_xy, np.asarray(map_xy).reshape(-1, 2), radius_m=radius)
+    if matches_intersections and q and not near.any():
+        log.warning("%s", off_map_message(sequence, q, radius, gt_G, map_xy))
     top1_true = truth[:, 0] if q else np.zeros(0, dtype=bool)
     pr = metrics.precision_recall(top1_dist, top1_true)
     errors = metrics.localization_errors(poses[:, :2], gt_G[:, :2])
@@ -191,6 +196,35 @@ def evaluate_run(
         windows=counts.windows,
         detected=counts.detected,
         times=None if times is None else np.asarray(times, dtype=float),
+    )
+
+
+OFF_MAP_M = 100.0
+"""A drive that never comes this close to a map intersection, metres, is not on the map."""
+
+
+def off_map_message(
+    sequence: str, queries: int, radius_m: float, gt_G: np.ndarray, map_xy: np.ndarray
+) -> str:
+    """The warning of a run none of whose ``queries`` lies within ``radius_m`` of a map
+    intersection (so none can be a true match). ``gt_G`` (N, 3) and ``map_xy`` (K, 2), metres in
+    frame G, tell how near the drive comes to the map at best: beyond :data:`OFF_MAP_M` the drive
+    is not on the database's map (a database of another map, a wrong georeference), and its
+    matches, however confident, are false."""
+    from scipy.spatial import cKDTree
+
+    gt = np.asarray(gt_G, dtype=float)[:, :2]
+    gt = gt[np.isfinite(gt).all(axis=1)]
+    pts = np.asarray(map_xy, dtype=float).reshape(-1, 2)
+    text = f"{sequence}: none of the {queries} queries lies within {radius_m:g} m of a map intersection"
+    if not (len(gt) and len(pts)):
+        return text
+    nearest = float(cKDTree(pts).query(gt, k=1)[0].min())
+    if nearest <= OFF_MAP_M:
+        return f"{text}, though the drive passes {nearest:.0f} m from one: no match can be true"
+    return (
+        f"{text}, and the drive comes no nearer than {nearest:.0f} m to one: it is not on the "
+        "database's map (a database of another map, or a wrong georeference?); no match can be true"
     )
 
 

@@ -44,31 +44,26 @@ def map_jobs(
             if progress is not None:
                 progress(done, len(jobs))
         return out
-    from dask.distributed import Client, as_completed
+    from dask.distributed import as_completed
 
-    from ..cluster import local_cluster, quiet_close
+    from ..cluster import cluster_client
 
     # memory_limit 0: the operating system's limit, not a guess per worker
-    cluster = local_cluster(min(workers, len(jobs)), memory_limit=0)
-    try:
-        with Client(cluster) as client:
-            # One opaque object: Dask looks into dicts, lists and dataclasses it is given (a
-            # scattered dict becomes a dict of futures), so the shared values travel wrapped.
-            [held] = client.scatter([_Shared(shared)], broadcast=True)
-            futures = [client.submit(_call, fn, job, held, pure=False) for job in jobs]
-            index = {f.key: i for i, f in enumerate(futures)}
-            results: list[Any] = [None] * len(jobs)
-            for done, fut in enumerate(as_completed(futures), start=1):
-                i = index[fut.key]
-                results[i] = fut.result()
-                if on_result is not None:
-                    on_result(jobs[i], results[i])
-                if progress is not None:
-                    progress(done, len(jobs))
-            quiet_close(client)
-            return results
-    finally:
-        cluster.close()
+    with cluster_client(min(workers, len(jobs)), memory_limit=0) as client:
+        # One opaque object: Dask looks into dicts, lists and dataclasses it is given (a
+        # scattered dict becomes a dict of futures), so the shared values travel wrapped.
+        [held] = client.scatter([_Shared(shared)], broadcast=True)
+        futures = [client.submit(_call, fn, job, held, pure=False) for job in jobs]
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[Any] = [None] * len(jobs)
+        for done, fut in enumerate(as_completed(futures), start=1):
+            i = index[fut.key]
+            results[i] = fut.result()
+            if on_result is not None:
+                on_result(jobs[i], results[i])
+            if progress is not None:
+                progress(done, len(jobs))
+        return results
 
 
 class _Shared:

@@ -24,6 +24,7 @@ DISPLAY_NAMES = MappingProxyType(
         "interkey": "InterKey",
         "scan-context": "Scan Context",
         "brisk": "BRISK",
+        "brisk-cv": "BRISK (OpenCV)",
         "osm-context": "OSM Context",
         "bdf": "BDF",
     }

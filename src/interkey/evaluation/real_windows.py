@@ -27,11 +27,13 @@ Frames: every position is in the map frame G (metres), headings are the LiDAR's 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,10 +51,14 @@ from ..methods import LOCALIZERS, METHODS, descriptor_bits
 from ..osm.read import read_map
 from ..progress import ProgressFn
 from ..query import QueryRecord, QuerySite, few_frames_config, frames_window, match_queries, window_points
+from ..segment.sequence import RelabelledSequence
 from ..track.register import MapGeometry
 from ..types import ScanSequence, Site
 from . import accuracy
 from .evaluate import judge_query
+
+if TYPE_CHECKING:
+    from ..segment.model import TreeModel
 
 MODES = ("defaults", "paper")
 """The two configurations every window is run in: the defaults, and the paper's method as
@@ -458,6 +464,7 @@ def run_windows(
     seeds: Sequence[int] = (),
     map_path: Path | None = None,
     progress: ProgressFn | None = None,
+    segmenter: Callable[[WindowSpec], TreeModel] | None = None,
 ) -> RealWindows:
     """Every window of ``windows`` (folders under ``root``, checked by :func:`check_windows`) for
     every method and mode, from the real scans (ground truth as odometry) and, for each of
@@ -465,7 +472,9 @@ def run_windows(
     ``data_dir`` is the shared data folder whose maps and KITTI poses the benchmark reads; with
     ``map_path`` every window is matched on that map instead (a user's own drive), and there is
     no simulator beside it (``seeds`` must be empty: it needs the KITTI route of a benchmark
-    sequence)."""
+    sequence). With ``segmenter``, each window's real scans are labelled by the model it gives for
+    that window (``--labels auto``; a leave-one-sequence-out study gives each window the model
+    that did not train on its sequence) instead of their ground-truth labels."""
     check_windows(root, windows, benchmark_maps=map_path is None)
     if map_path is not None:
         if seeds:
@@ -495,6 +504,8 @@ def run_windows(
         cfg = mode_config(base, mode)
         if seed is None:
             seq: ScanSequence = KittiSequence(root / w.sequence, odometry=GROUND_TRUTH)
+            if segmenter is not None:
+                seq = RelabelledSequence(seq, model=functools.partial(segmenter, w))
         else:
             cfg = accuracy.with_seed(cfg, seed)
             if (w.sequence, seed) not in sims:
@@ -619,12 +630,17 @@ def _cell(r: WindowRecord) -> str:
 
 def render_table(records: Sequence[WindowRecord], *, source: str = "real") -> str:
     """The table of one source's records (``real``: one row per window and mode; ``sim``: every
-    seed's row), plain text that fits 100 columns, with a legend."""
+    seed's row), plain text, one column per method, with a legend."""
     rows = [r for r in records if r.source == source]
     keys = list(dict.fromkeys((r.sequence, r.frames[0], r.frames[-1], r.mode, r.seed) for r in rows
                               if r.method != OSM_CONTEXT))  # fmt: skip
     methods = [m for m in METHODS if any(r.method == m for r in rows)]
-    names = {"interkey": "InterKey", "scan-context": "Scan Context", "brisk": "BRISK"}
+    names = {
+        "interkey": "InterKey",
+        "scan-context": "Scan Context",
+        "brisk": "BRISK",
+        "brisk-cv": "BRISK (OpenCV)",
+    }
     head = f"{'window':<10} {'mode':<8} {'near_m':>6}  " + "  ".join(f"{names[m]:<21}" for m in methods)
     if OSM_CONTEXT in {r.method for r in rows}:
         head += "  OSM Ctx"

@@ -44,6 +44,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 from ..config import Config
@@ -118,9 +119,16 @@ class Cloud:
 
 
 def _label_mask(semantic: np.ndarray, labels: tuple[int, ...]) -> np.ndarray:
+    return _label_lut(tuple(int(v) & 0xFFFF for v in labels))[semantic]
+
+
+@lru_cache(maxsize=32)
+def _label_lut(labels: tuple[int, ...]) -> np.ndarray:
+    """(65536,) bool, True at ``labels`` (read-only: shared by every scan of a run)."""
     lut = np.zeros(1 << 16, dtype=bool)
-    lut[[int(v) & 0xFFFF for v in labels]] = True
-    return lut[semantic]
+    lut[list(labels)] = True
+    lut.flags.writeable = False
+    return lut
 
 
 def ground_plane(points: np.ndarray) -> np.ndarray | None:
@@ -152,25 +160,49 @@ def thin_to_cells(points: np.ndarray, cell: float) -> np.ndarray:
     returns (n, 3) float32, in the input order."""
     if len(points) == 0:
         return np.zeros((0, 3), dtype=np.float32)
-    # Per-axis 1-D arrays: reductions over a strided (N, 2) axis are several times slower.
-    ix = np.floor(points[:, 0] / cell).astype(np.int64)
-    iy = np.floor(points[:, 1] / cell).astype(np.int64)
-    ix -= ix.min()
-    iy -= iy.min()
-    span_y = int(iy.max()) + 1
-    key = ix * span_y + iy
-    n_cells = (int(ix.max()) + 1) * span_y
+    # The cell of a point is floor(coordinate / cell) in the points' own precision (numpy's
+    # promotion of an array by a Python float), computed in one compiled pass.
+    key = np.empty(len(points), dtype=np.int64)
+    n_cells = _cell_keys(points, points.dtype.type(cell), key)
     if n_cells <= _GRID_MAX_CELLS:
-        # Scatter every point's index into its cell: whichever write lands last is the cell's
+        # Every point's index scattered into its cell: whichever write lands last is the cell's
         # representative, and exactly one point per cell reads its own index back. No sorting.
-        owner = np.empty(n_cells, dtype=np.int32)
-        idx = np.arange(len(key), dtype=np.int32)
-        owner[key] = idx
-        keep = owner[key] == idx
+        keep = _last_of_cells(key, n_cells)
         return np.ascontiguousarray(points[keep], dtype=np.float32)
     _, first = np.unique(key, return_index=True)
     first.sort()
     return np.ascontiguousarray(points[first], dtype=np.float32)
+
+
+@numba.njit(cache=True)
+def _cell_keys(points: np.ndarray, cell: float, key: np.ndarray) -> int:  # pragma: no cover - compiled
+    """``key[i] = ix * span_y + iy`` of the (N, >= 2) points, ``ix = floor(x / cell)`` and
+    ``iy`` likewise, each less its minimum, ``span_y`` the span of ``iy``; returns the number of
+    cells of that grid, ``(max ix + 1) * span_y``. ``cell`` has the points' dtype, so that the
+    division is the one numpy does."""
+    n = points.shape[0]
+    ix = np.empty(n, np.int64)
+    iy = np.empty(n, np.int64)
+    for i in range(n):
+        ix[i] = np.int64(np.floor(points[i, 0] / cell))
+        iy[i] = np.int64(np.floor(points[i, 1] / cell))
+    x0, y0 = ix.min(), iy.min()
+    span_x, span_y = ix.max() - x0 + 1, iy.max() - y0 + 1
+    for i in range(n):
+        key[i] = (ix[i] - x0) * span_y + (iy[i] - y0)
+    return span_x * span_y
+
+
+@numba.njit(cache=True)
+def _last_of_cells(key: np.ndarray, n_cells: int) -> np.ndarray:  # pragma: no cover - compiled
+    """(N,) bool: the last point of each cell (key in [0, n_cells))."""
+    owner = np.empty(n_cells, np.int64)
+    for i in range(key.shape[0]):
+        owner[key[i]] = i
+    keep = np.empty(key.shape[0], np.bool_)
+    for i in range(key.shape[0]):
+        keep[i] = owner[key[i]] == i
+    return keep
 
 
 def free_space(xyz: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_range_m: float) -> np.ndarray:
@@ -199,6 +231,11 @@ def _free_space(
     road, r = is_road[keep], np.sqrt(r2[keep])
     b = np.floor((np.arctan2(y[keep], x[keep]) + np.pi) * (FREE_SPACE_BINS / (2 * np.pi)))
     b = np.clip(b.astype(np.int64), 0, FREE_SPACE_BINS - 1)
+    # Each bin's nearest return, in one compiled pass. Where a bin's nearest range is held by
+    # returns of both kinds (road and not), which one counts is the sort's choice below.
+    if _nearest_per_bin(b, r, road, np.full(FREE_SPACE_BINS, np.inf, r.dtype), out):
+        return out
+    out[:] = 0.0
     # In order of range, the first return of each bin is its nearest: the smallest position of
     # the bin in that order (a scatter-minimum, not a second sort).
     order = np.argsort(r)
@@ -208,6 +245,31 @@ def _free_space(
     nearest = order[first[bins]]
     out[bins] = np.where(road[nearest], r[nearest], 0.0)
     return out
+
+
+@numba.njit(cache=True)
+def _nearest_per_bin(
+    b: np.ndarray, r: np.ndarray, road: np.ndarray, best: np.ndarray, out: np.ndarray
+) -> bool:  # pragma: no cover - compiled
+    """``out[bin]``: the range ``r`` of the bin's nearest return where that return is road, else
+    0 (bins ``b`` (N,) in [0, len(out)); ``best`` (len(out),) of ``r``'s dtype, all inf, the
+    scratch of the nearest ranges). Returns False, leaving ``out`` unspecified, where a
+    bin's nearest range is shared by a road and a non-road return: which of them an unstable
+    sort puts first is the sort's business, and the caller asks it."""
+    nb = out.shape[0]
+    kind = np.zeros(nb, np.int8)  # bit 0: a road return at the nearest range, bit 1: another
+    for i in range(b.shape[0]):
+        k = b[i]
+        if r[i] < best[k]:
+            best[k] = r[i]
+            kind[k] = 1 if road[i] else 2
+        elif r[i] == best[k]:
+            kind[k] |= 1 if road[i] else 2
+    for k in range(nb):
+        if kind[k] == 3:
+            return False
+        out[k] = best[k] if kind[k] == 1 else 0.0
+    return True
 
 
 def free_space_polygon(free_range: np.ndarray) -> np.ndarray:

@@ -346,13 +346,39 @@ def crossing_numbers(skeleton: np.ndarray, rows: np.ndarray, cols: np.ndarray) -
     neighbours in cyclic order. 0: isolated, 1: end point, 2: on a line, >= 3: branch point.
     Unlike a plain neighbour count, it does not take a staircase step of an 8-connected line for
     a branch. ``rows``, ``cols`` (n,) int; returns (n,) int64."""
-    m_rows, m_cols = skeleton.shape
-    ring = []
-    for dr, dc in _RING:
-        r, c = rows + dr, cols + dc
-        inside = (r >= 0) & (r < m_rows) & (c >= 0) & (c < m_cols)
-        ring.append(np.where(inside, skeleton[np.clip(r, 0, m_rows - 1), np.clip(c, 0, m_cols - 1)], False))
-    return sum((~ring[i] & ring[(i + 1) % 8]).astype(np.int64) for i in range(8))
+    out = np.zeros(len(rows), dtype=np.int64)
+    if len(rows):
+        # One compiled pass: eight gathers of (n,) neighbour arrays and their sums in numpy took
+        # longer than the pruning walks themselves.
+        img = np.ascontiguousarray(skeleton).view(np.uint8) if skeleton.dtype == bool else skeleton
+        _crossings(img, np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64), out)
+    return out
+
+
+@numba.njit(cache=True)
+def _crossings(
+    img: np.ndarray, rows: np.ndarray, cols: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover
+    """``out[j]``: the 0 -> 1 transitions around pixel (rows[j], cols[j]) of the (M, M) 0/1
+    ``img``, its eight neighbours in the cyclic order of :data:`_RING`, outside the image 0."""
+    m_rows, m_cols = img.shape
+    ring_r = (-1, -1, 0, 1, 1, 1, 0, -1)
+    ring_c = (0, 1, 1, 1, 0, -1, -1, -1)
+    for j in range(rows.shape[0]):
+        prev = False
+        first = False
+        n = 0
+        for k in range(8):
+            r, c = rows[j] + ring_r[k], cols[j] + ring_c[k]
+            on = 0 <= r < m_rows and 0 <= c < m_cols and img[r, c] != 0
+            if k == 0:
+                first = on
+            elif on and not prev:
+                n += 1
+            prev = on
+        if first and not prev:  # the step from NW back to N
+            n += 1
+        out[j] = n
 
 
 def branch_points(skeleton: np.ndarray) -> np.ndarray:

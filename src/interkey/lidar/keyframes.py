@@ -6,6 +6,7 @@ least D^p or D^h; a query window is K consecutive keyframes, centred on the midd
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,8 @@ from ..config import KeyframeConfig
 from ..errors import SequenceError
 from ..geo import wrap_angle
 from ..types import ScanSequence
+
+log = logging.getLogger(__name__)
 
 _EPS = 1e-9
 """Slack on the thresholds, so that 50 steps of 0.1 m count as the 5 m they are meant to be."""
@@ -77,9 +80,27 @@ def sequence_keyframes(seq: ScanSequence, cfg: KeyframeConfig) -> np.ndarray:
         raise SequenceError(f"{where}: the sequence has no frames")
     has_scan = getattr(seq, "has_scan", None)
     available = None if has_scan is None else np.array([has_scan(k) for k in range(len(seq))], dtype=bool)
+    odd = _unreadable_scans(seq)
     if available is not None and not available.any():
-        raise SequenceError(f"{where}: none of the {len(seq)} frames has a scan (no scan files found)")
+        raise SequenceError(
+            f"{where}: none of the {len(seq)} frames has a scan ({odd or 'no scan files found'})"
+        )
+    if odd:  # said once the sequence proved usable: one line, not one per frame
+        log.warning("%s: %s; those frames are read as frames without a scan", where, odd)
     return select_keyframes(seq.odometry, cfg, available=available)
+
+
+def _unreadable_scans(seq: ScanSequence) -> str:
+    """What the sequence's scan entries that are no scan files are (a folder, a FIFO, a symlink
+    loop, ...: ``unreadable_scans()`` of a KITTI sequence), as a phrase, or ``""``."""
+    probe = getattr(seq, "unreadable_scans", None)
+    odd: dict[int, str] = probe() if probe is not None else {}
+    if not odd:
+        return ""
+    k, what = next(iter(odd.items()))
+    path = seq.scan_path(k) if hasattr(seq, "scan_path") else f"frame {k}"
+    more = f" and {len(odd) - 1} more" if len(odd) > 1 else ""
+    return f"{len(odd)} scan entries are no scan files ({path} is {what}{more})"
 
 
 @dataclass(frozen=True)

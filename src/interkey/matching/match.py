@@ -7,7 +7,10 @@ search layout (:class:`~interkey.database.search.SearchIndex`): every variant of
 orientations, Scan Context's sector shifts -- in one pass over memory, and with a prior only the
 grid cells around it. A top-10 query of a million InterKey keypoints takes about as long as one
 read of the descriptors (``benchmarks/bench_match.py``, which also times faiss
-``IndexBinaryFlat``). Ties are broken by database index, so a ranking is deterministic.
+``IndexBinaryFlat``). Ties are broken by database index, so a ranking is deterministic. Scan
+Context's sector shifts are searched with an exact pruning: the set cells per ring, which no shift
+changes, bound the distance of every shift from below, and rows whose bound cannot rank are not
+compared (:meth:`~interkey.database.search.SearchIndex.topk_bounded`).
 
 The :class:`Matcher` is the one owner of how a query is described: it describes LiDAR sites with
 the database's own method and describe settings (those stored in the database file), and refuses
@@ -190,6 +193,7 @@ class Matcher:
         self._ring_features: np.ndarray | None = None
         sc = db_cfg.baselines
         self._ring_lengths = np.full(sc.scan_context_rings, sc.scan_context_sectors)
+        self._shift_bounded = self.method.name == "scan-context"
 
     def distances(self, bits: np.ndarray) -> np.ndarray:
         """(N,) int64 distance of ``bits`` (nbytes,) uint8 to every database keypoint (a plain
@@ -247,7 +251,12 @@ class Matcher:
         k = top_n * self.keypoints_per_intersection if distinct else top_n
         if fill and not distinct:
             k = max(k, fill * self.keypoints_per_intersection)
-        if rows is None:
+        if self._shift_bounded:
+            # Scan Context: the sector shifts of one description move bits within their rings,
+            # so the set cells per ring bound every shift's distance from below (exact pruning).
+            keys = segment_counts(q, self._ring_lengths)
+            idx, dist, var = self._search.topk_bounded(flat, k, per, keys, self._ring_keys(), rows)
+        elif rows is None:
             idx, dist, var = self._search.topk(flat, k)
         else:
             idx, dist, var = self._search.topk_rows(flat, k, rows)
@@ -259,11 +268,7 @@ class Matcher:
             if fill:
                 keep += first_per_intersection(nodes, fill, after=len(keep))
         idx, dist, var = idx[keep], dist[keep], var[keep]
-        cands = [
-            self._candidate(rank, int(i), int(d), int(v) % per)
-            for rank, (i, d, v) in enumerate(zip(idx, dist, var, strict=True), start=1)
-        ]
-        return cands, var // per
+        return self._ranked_candidates(idx, dist, var % per), var // per
 
     @cached_property
     def keypoints_per_intersection(self) -> int:
@@ -377,25 +382,53 @@ class Matcher:
         """Scan Context's first stage: the physical positions of the ``ring_key_candidates``
         keypoints whose ring keys (set cells per ring, rotation invariant) are nearest to a query's
         (squared L2), for each query keypoint, among ``rows`` when given."""
-        if self._ring_features is None:
-            features = segment_counts(self.db.bits, self._ring_lengths)
-            self._ring_features = np.ascontiguousarray(features[self._search.perm])
         keys = segment_counts(queries, self._ring_lengths)
+        features = self._ring_keys()
         chosen = [
-            nearest_features(self._ring_features, key, self._candidates, self._search.perm, positions=rows)
+            nearest_features(features, key, self._candidates, self._search.perm, positions=rows)
             for key in keys
         ]
         return np.unique(np.concatenate(chosen))
 
-    def _candidate(self, rank: int, i: int, distance: int, variant: int) -> Candidate:
-        yaw = float(self.db.yaw[i]) + self.method.variant_yaw(variant)
-        x, y = (float(v) for v in self.db.xy[i])
-        yaw = (yaw + math.pi) % (2.0 * math.pi) - math.pi
-        return Candidate(
-            rank=rank,
-            index=i,
-            node_id=int(self.db.node_id[i]),
-            distance=distance,
-            xy=np.array(self.db.xy[i]),
-            pose=SE2(x, y, yaw),
-        )
+    def _ring_keys(self) -> np.ndarray:
+        """(N, rings) uint16 Scan Context ring keys of the database (set cells per ring), in the
+        search index's physical order; made on first use."""
+        if self._ring_features is None:
+            features = segment_counts(self.db.bits, self._ring_lengths)
+            self._ring_features = np.ascontiguousarray(features[self._search.perm])
+        return self._ring_features
+
+    def _ranked_candidates(self, idx: np.ndarray, dist: np.ndarray, variant: np.ndarray) -> list[Candidate]:
+        """The candidates of database rows ``idx`` (n,) int64 at distances ``dist`` (n,), best
+        first, each found by the variant ``variant`` (n,) of its query keypoint. The rows' arrays
+        are gathered once (from a memory-mapped database, an element at a time costs more than
+        the search itself)."""
+        rows = np.asarray(idx, dtype=np.int64)
+        yaws = np.asarray(self.db.yaw[rows], dtype=np.float64).tolist()
+        xys = np.array(self.db.xy[rows], dtype=np.float64).reshape(-1, 2)
+        nodes = np.asarray(self.db.node_id[rows]).tolist()
+        out = []
+        for rank, (i, d, v, yaw0, node, xy) in enumerate(
+            zip(
+                rows.tolist(),
+                np.asarray(dist).tolist(),
+                np.asarray(variant).tolist(),
+                yaws,
+                nodes,
+                xys,
+                strict=True,
+            ),
+            start=1,
+        ):
+            yaw = (yaw0 + self.method.variant_yaw(v) + math.pi) % (2.0 * math.pi) - math.pi
+            out.append(
+                Candidate(
+                    rank=rank,
+                    index=i,
+                    node_id=node,
+                    distance=d,
+                    xy=xy,
+                    pose=SE2(xy[0].item(), xy[1].item(), yaw),
+                )
+            )
+        return out

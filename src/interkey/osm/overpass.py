@@ -75,6 +75,7 @@ class OverpassMap:
     polygons: list[OverpassPolygon] = field(default_factory=list)
     points: list[tuple[float, float, dict[str, str]]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    moved: list[int] = field(default_factory=list)  # ids of nodes given again at another position
 
 
 def is_overpass(doc: Any) -> bool:
@@ -135,6 +136,11 @@ def parse_overpass(
             f"{path}: {incomplete} polygon(s) are incomplete in the extract (a node or member way "
             "missing, or a ring that does not close); they are skipped"
         )
+    if out.moved:
+        out.warnings.append(
+            f"{path}: node id {out.moved[0]} is given more than once at different positions "
+            f"({len(out.moved)} such elements); the first location of each is used"
+        )
     remark = doc.get("remark")
     if isinstance(remark, str) and remark.strip():
         out.warnings.append(f"{path}: Overpass remark: {clip(remark.strip())}")
@@ -158,8 +164,12 @@ def _element(
     oid = _int(element.get("id"), "id")
     tags = _tags(element.get("tags"))
     if kind == "node":
-        if oid in nodes or ("lat" not in element and "lon" not in element):
-            return  # given twice, or without a location (out ids / out tags)
+        if "lat" not in element and "lon" not in element:
+            return  # without a location (out ids / out tags)
+        if oid in nodes:  # given twice (merged queries): the first is kept; say so if they differ
+            if _position(element, "the node") != nodes[oid]:
+                out.moved.append(oid)
+            return
         nodes[oid] = _position(element, "the node")
         if tags:
             out.points.append((*nodes[oid], tags))

@@ -51,7 +51,7 @@ import numpy as np
 import shapely
 
 from ..errors import InputFileError, MapError, brief, clip
-from ..geo import Projection
+from ..geo import Projection, map_projection
 from ..types import Area, Building, MapData, RoadGraph, Way
 from .overpass import is_overpass, parse_overpass
 
@@ -249,22 +249,27 @@ def read_map(
 
 
 def iter_map_records(
-    path: str | Path, *, buildings: str | Path | None = None
+    path: str | Path, *, buildings: str | Path | None = None, warnings: list[str] | None = None
 ) -> Iterator[_RawRoad | _RawPolygon]:
     """The raw road and polygon records (degrees, unprojected) that :func:`read_map` would
     assemble, in reading order, streamed from an OSM file (a GeoJSON file is parsed whole): the
     tiled build splits them into tiles (:mod:`interkey.database.tiles`) and :func:`assemble_records` turns
-    a tile's into :class:`MapData`. ``buildings`` as in :func:`read_map`."""
+    a tile's into :class:`MapData`. ``buildings`` as in :func:`read_map`.
+
+    ``warnings`` receives, once the records are all read, the warnings :func:`read_map` logs for
+    the same files (nodes without a location, ids given twice, ...), from the same code: the
+    caller logs them once the map proved usable."""
     path = Path(path)
     fmt = map_format(path)
     files = map_files(path, buildings=buildings)
     buildings = files[1] if len(files) > 1 else None
-    own = _iter_records(path, fmt)
+    said: list[str] = [] if warnings is None else warnings
+    own = _iter_records(path, fmt, said)
     if buildings is None:
         yield from own
         return
     yield from (r for r in own if isinstance(r, _RawRoad) or not _is_building(r.tags))
-    extra = _iter_records(Path(buildings), map_format(buildings))
+    extra = _iter_records(Path(buildings), map_format(buildings), said)
     yield from (r for r in extra if isinstance(r, _RawPolygon) and _is_building(r.tags))
 
 
@@ -281,12 +286,13 @@ def assemble_records(
     return _assemble(raw, projection, source=source)
 
 
-def _iter_records(path: Path, fmt: MapFormat) -> Iterator[_RawRoad | _RawPolygon]:
+def _iter_records(path: Path, fmt: MapFormat, warnings: list[str]) -> Iterator[_RawRoad | _RawPolygon]:
     if fmt == "osm":
         _check_file(path)
-        yield from iter_osm_records(path)
+        yield from _osm_stream(path, warnings, trees=False)  # type: ignore[misc]
         return
     raw = _read_raw(path, fmt)
+    warnings.extend(raw.warnings)
     yield from raw.roads
     yield from raw.polygons
 
@@ -326,21 +332,88 @@ def _osmium_errors() -> tuple[type[BaseException], ...]:
 
 def _read_osm(path: Path) -> _Raw:
     raw = _Raw()
-    for rec in iter_osm_records(path, trees=True):
+    for rec in _osm_stream(path, raw.warnings, trees=True):
         if isinstance(rec, _RawTree):
             raw.trees.append((rec.lat, rec.lon))
         else:
             (raw.roads if isinstance(rec, _RawRoad) else raw.polygons).append(rec)
-    _warn_missing_locations(raw, path)
     return raw
+
+
+def _osm_stream(
+    path: Path, warnings: list[str], *, trees: bool
+) -> Iterator[_RawRoad | _RawPolygon | _RawTree]:
+    """:func:`iter_osm_records`, and once they are all read the file's warnings appended to
+    ``warnings``: the one path of both the direct reader and the tiled build, so that both say
+    the same of the same file (way nodes without a location: ``lat="91"``, a node missing from
+    the extract; node ids given twice)."""
+    missing = 0
+    for rec in iter_osm_records(path, trees=trees):
+        if isinstance(rec, _RawRoad):
+            missing += int(np.isnan(rec.latlon[:, 0]).sum())
+        yield rec
+    if missing:
+        warnings.append(_missing_locations_message(path, missing))
+    twice = _duplicate_nodes_message(path)
+    if twice:
+        warnings.append(twice)
 
 
 def _warn_missing_locations(raw: _Raw, path: Path) -> None:
     missing = sum(int(np.isnan(r.latlon[:, 0]).sum()) for r in raw.roads)
     if missing:
-        raw.warnings.append(
-            f"{path}: {missing} way nodes have no location in the extract; their ways are cut there"
-        )
+        raw.warnings.append(_missing_locations_message(path, missing))
+
+
+def _missing_locations_message(path: Path, missing: int) -> str:
+    return f"{path}: {missing} way nodes have no location in the extract; their ways are cut there"
+
+
+_XML_SUFFIXES = (".osm", ".osm.bz2", ".osm.gz")
+
+
+def _duplicate_nodes_message(path: Path) -> str | None:
+    """The warning for an OSM XML file that gives one node id more than once (pyosmium keeps the
+    first location, silently), or None. A hand-edited or concatenated XML file may; a PBF file is
+    not checked (the extracts' writers never repeat an id, and a pass over a country's nodes in
+    Python would take minutes)."""
+    if not path.name.lower().endswith(_XML_SUFFIXES):
+        return None
+    import osmium
+
+    last = None
+    dup, first = 0, None
+    try:
+        # OSM files are sorted by id: a repeated id follows itself, and no set of ids is needed.
+        for node in osmium.FileProcessor(str(path), osmium.osm.NODE):
+            nid = node.id
+            if last is not None and nid <= last:
+                if nid < last:  # unsorted: count with a set, in a second pass
+                    dup, first = _count_twice(path)
+                    break
+                dup, first = dup + 1, first if first is not None else nid
+            last = nid
+    except _osmium_errors():
+        return None  # the main pass reports the file
+    if not dup:
+        return None
+    return (
+        f"{path}: node id {first} is given more than once ({dup} repeated node elements); the first "
+        "location of each is used"
+    )
+
+
+def _count_twice(path: Path) -> tuple[int, int | None]:
+    """(repeated node elements, the first repeated id) of an unsorted OSM file."""
+    import osmium
+
+    seen: set[int] = set()
+    dup, first = 0, None
+    for n in osmium.FileProcessor(str(path), osmium.osm.NODE):
+        if n.id in seen:
+            dup, first = dup + 1, first if first is not None else n.id
+        seen.add(n.id)
+    return dup, first
 
 
 def iter_osm_records(path: Path, *, trees: bool = False) -> Iterator[_RawRoad | _RawPolygon | _RawTree]:
@@ -440,6 +513,7 @@ def _read_json(path: Path) -> _Raw:
             "not valid GeoJSON (expected a FeatureCollection with a 'features' list, "
             "or Overpass JSON with an 'elements' list)",
         )
+    _check_crs(data.get("crs"), path)
     raw = _Raw()
     points: list[tuple[int, int]] = []
     for i, feature in enumerate(data["features"]):
@@ -449,6 +523,30 @@ def _read_json(path: Path) -> _Raw:
             raise InputFileError(path, f"not valid GeoJSON: feature {i}: {exc}") from None
     _keep_node_ids(raw, points, path)
     return raw
+
+
+_WGS84_CRS = re.compile(r"(?:.*[^0-9])?(?:CRS84|EPSG(?:[:/][0-9.]*)*[:/]4326)", re.IGNORECASE)
+
+
+def _check_crs(crs: Any, path: Path) -> None:
+    """Refuse a GeoJSON ``crs`` member (GeoJSON 2008; RFC 7946 dropped it) that names anything but
+    WGS84 longitude, latitude (``urn:ogc:def:crs:OGC:1.3:CRS84``, ``EPSG:4326`` and their
+    spellings): its coordinates would be read as degrees -- metres of EPSG:3857 are refused as
+    beyond +-180, but small projected numbers would pass as a map somewhere else. Absent or null:
+    WGS84, as RFC 7946 says."""
+    if crs is None:
+        return
+    props = crs.get("properties") if isinstance(crs, dict) else None
+    name = props.get("name") if isinstance(props, dict) else None
+    if isinstance(name, str) and _WGS84_CRS.fullmatch(name.strip()):
+        return
+    said = brief(name) if isinstance(name, str) else f"the CRS {brief(crs)}"
+    raise InputFileError(
+        path,
+        f"its 'crs' member names {said}; interkey reads GeoJSON coordinates as WGS84 longitude, "
+        "latitude only (RFC 7946): reproject it (e.g. ogr2ogr -t_srs EPSG:4326 out.geojson IN) "
+        "or remove the member if the coordinates are WGS84",
+    )
 
 
 def _read_overpass(data: dict[str, Any], path: Path) -> _Raw:
@@ -685,7 +783,8 @@ def _centred_projection(raw: _Raw, path: Path) -> Projection:
     ll = ll[np.isfinite(ll).all(axis=1)]
     if len(ll) == 0:
         raise MapError(f"{path}: no node of the map has a location")
-    return Projection.centred_on(ll[:, 0], ll[:, 1])
+    lat, lon = ll[:, 0], ll[:, 1]
+    return map_projection((lat.min(), lat.max()), (lon.min(), lon.max()), source=str(path))
 
 
 def _assemble(raw: _Raw, projection: Projection, *, source: str) -> MapData:

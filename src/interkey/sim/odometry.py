@@ -85,8 +85,15 @@ def translation_drift(T_gt: np.ndarray, T_est: np.ndarray, *, segment_m: float =
         j = int(np.searchsorted(dist, dist[i] + segment_m))
         if j >= len(T_gt):
             break
-        d_gt = np.linalg.solve(T_gt[i], T_gt[j])
-        d_est = np.linalg.solve(T_est[i], T_est[j])
-        err = np.linalg.solve(d_est, d_gt)
+        err = segment_error(T_gt, T_est, i, j)
         errors.append(np.linalg.norm(err[:3, 3]) / (dist[j] - dist[i]))
     return float(np.mean(errors)) if errors else float("nan")
+
+
+def segment_error(T_gt: np.ndarray, T_est: np.ndarray, i: int, j: int) -> np.ndarray:
+    """(4, 4) error of the estimate's motion from frame i to j against the ground truth's,
+    ``inv(inv(E_i) E_j) inv(G_i) G_j`` for poses ``T_gt`` = G and ``T_est`` = E (N, 4, 4): the
+    identity when the estimate moved exactly as the truth (KITTI's odometry metric)."""
+    d_gt = np.linalg.solve(T_gt[i], T_gt[j])
+    d_est = np.linalg.solve(T_est[i], T_est[j])
+    return np.linalg.solve(d_est, d_gt)

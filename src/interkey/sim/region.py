@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ..bounds import check_region
 from ..errors import InterkeyError
 from ..fileio import atomic_file
 from ..geo import Projection
@@ -44,6 +45,7 @@ def parse_tiles(text: str) -> tuple[int, int]:
     m = _TILES.match(text)
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
         raise InterkeyError(f"--tiles: expected ROWSxCOLS such as 4x4, got {text!r}")
+    check_region(int(m.group(1)), int(m.group(2)))
     return int(m.group(1)), int(m.group(2))
 
 
