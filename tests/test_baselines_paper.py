@@ -94,6 +94,24 @@ def test_a_keypoint_near_the_border_is_kept_and_reads_zeros_beyond_it():
     assert np.unpackbits(bits).sum() > 0
 
 
+def test_a_keypoint_outside_the_imprint_is_described_from_the_part_its_pattern_covers():
+    # A refined point may lie beyond the imprint (here 2 m past its left edge, as in the demo's
+    # drive): it is described, and what it sees is the imprint's part within its pattern, the same
+    # as the keypoint inside a larger imprint that holds that part.
+    centre = np.array([-62.0, 0.32])
+    img = _annulus(80.0, 6.0, centre) | _annulus(180.0, 3.0, centre)
+    bits, yaw = brisk_cv.encode(img, centre, RES, R)
+    assert np.unpackbits(bits).sum() > 0
+    big = 2 * M
+    canvas = np.zeros((big, big), bool)
+    canvas[M // 2 : M // 2 + M, M // 2 : M // 2 + M] = img  # the same pixels, the image's centre moved
+    ref, ref_yaw = brisk_cv.encode(canvas, centre, RES, R)
+    assert _hamming(bits, ref) == 0 and yaw == pytest.approx(ref_yaw, abs=1e-3)
+    # Far beyond any pixel the pattern sees only zeros, and is still described.
+    empty, _ = brisk_cv.encode(img, np.array([500.0, -300.0]), RES, R)
+    assert np.unpackbits(empty).sum() == 0
+
+
 def test_opencv_orientation_follows_a_rotation():
     b0, y0 = brisk_cv.encode(_scene(0.0), np.zeros(2), RES, R)
     mirror, _ = brisk_cv.encode(np.fliplr(_scene(0.0)).copy(), np.zeros(2), RES, R)

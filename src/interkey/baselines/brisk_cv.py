@@ -19,8 +19,12 @@ the same pattern geometry).
 
 **The border.** OpenCV drops a keypoint closer than ``ceil(R + sigma) + 1`` px (302 px) to the
 image border instead of describing it (a 750 px imprint keeps only keypoints within 73 px of its
-centre). The image is padded with zeros by that much on every side, so that every keypoint is
-kept and the pattern reads zeros beyond the imprint, as our BRISK and the other methods do.
+centre). OpenCV is therefore given a canvas of zeros centred on the keypoint, that border plus
+one pixel on every side of it, holding whatever part of the imprint it covers: every keypoint is
+kept, wherever it lies (a refined point may even lie outside the imprint), and the pattern reads
+zeros beyond the imprint, as our BRISK and the other methods do. The pattern's boxes lie inside
+the canvas, so their integral-image sums, and the descriptor, are those of the imprint padded
+by any larger margin.
 
 **Orientation and frames.** OpenCV always estimates the orientation itself (a keypoint's given
 angle is overwritten): the mean gradient over the long pairs, pointing from the brighter to the
@@ -80,6 +84,22 @@ def extractor(scale: float) -> cv2.Feature2D:
     return cv2.BRISK_create(30, 0, float(scale))
 
 
+def keypoint_canvas(image: np.ndarray, y: float, x: float, pad: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """A (W, W) uint8 canvas, W = 2 pad + 2, of ``image`` (M, N) bool as 0/255 around the point
+    (``x``, ``y``) in OpenCV's pixel coordinates (column, row; centres at integers), zeros where it
+    lies beyond the image, and the image's (row, column) at the canvas's (0, 0): the point lies in
+    the canvas at (x - column, y - row), ``pad`` to ``pad + 1`` pixels from every side."""
+    w = 2 * pad + 2
+    r0, c0 = math.floor(y) - pad, math.floor(x) - pad
+    canvas = np.zeros((w, w), dtype=np.uint8)
+    rows = slice(max(r0, 0), min(r0 + w, image.shape[0]))
+    cols = slice(max(c0, 0), min(c0 + w, image.shape[1]))
+    if rows.start < rows.stop and cols.start < cols.stop:
+        part = np.asarray(image[rows, cols], dtype=np.uint8) * np.uint8(255)
+        canvas[rows.start - r0 : rows.stop - r0, cols.start - c0 : cols.stop - c0] = part
+    return canvas, (r0, c0)
+
+
 def encode(
     image: np.ndarray, centre: np.ndarray, resolution: float, radius_m: float
 ) -> tuple[np.ndarray, float]:
@@ -87,12 +107,13 @@ def encode(
     outer ring at ``radius_m``, its own orientation.
 
     Returns the (64,) uint8 descriptor and the orientation (radians, counter-clockwise in S)."""
-    pad = border_px(radius_m, resolution) + 1
-    img = np.pad(np.asarray(image, dtype=np.uint8) * np.uint8(255), pad)
     row, col = metric_to_pixel(centre, image.shape[0], resolution)[0]
-    kp = cv2.KeyPoint(float(col - 0.5 + pad), float(row - 0.5 + pad), KEYPOINT_SIZE)
+    img, (r0, c0) = keypoint_canvas(
+        image, float(row - 0.5), float(col - 0.5), border_px(radius_m, resolution) + 1
+    )
+    kp = cv2.KeyPoint(float(col - 0.5 - c0), float(row - 0.5 - r0), KEYPOINT_SIZE)
     kps, desc = extractor(pattern_scale(radius_m, resolution)).compute(img, [kp])
-    if desc is None or len(kps) != 1:  # the padding keeps every keypoint; never drop one silently
+    if desc is None or len(kps) != 1:  # the canvas keeps every keypoint; never drop one silently
         raise InterkeyError(f"OpenCV's BRISK dropped the keypoint at {tuple(np.round(centre, 2))} m")
     yaw = float(wrap_angle(np.array([-math.radians(kps[0].angle)]))[0])
     return np.ascontiguousarray(desc[0], dtype=np.uint8), yaw
