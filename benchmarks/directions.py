@@ -6,10 +6,12 @@ name. Most variants share the defaults' sites; one that sets a section of
 :data:`~benchmarks.town_variants.DETECTION_SECTIONS` (the road labels) gets its own.
 
     python -m benchmarks.directions [--sequences 00,02,...] [--seeds 0,1,2] [--workers 1]
-        [--only TEXT ...] [--out DIR]
+        [--only TEXT ...] [--out DIR] [--resume]
 
 ``--only TEXT`` (repeatable) runs the defaults and the variants whose name contains one of the
 texts, e.g. ``--only "eq. 3" --only "verification off"``: a few rows in a fraction of the time.
+Every finished (sequence, seed) job is kept beside ``DIR`` until the study completes; ``--resume``
+after an interrupt runs only the missing ones (:mod:`benchmarks.resumable`).
 
 Protocol (say it next to the numbers): simulated LiDAR along the real KITTI poses over the real
 OSM maps, the default (calibrated) world seeded by each ``--seeds`` value, InterKey only. Per
@@ -32,12 +34,13 @@ from interkey.config import Config, with_overrides
 from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation import accuracy as bm
 from interkey.evaluation import metrics, report
-from interkey.evaluation.parallel import map_jobs
+from interkey.evaluation.jobcache import job_key
 from interkey.evaluation.spread import mean_std
 from interkey.fileio import atomic_write_text
 from interkey.query import detect_queries
 
 from .bench_sim import machine
+from .resumable import finished, map_resumable, settings_digest
 from .sensitivity import DB_SECTIONS, REPO
 from .town_variants import DETECTION_SECTIONS, Variant
 
@@ -164,6 +167,11 @@ def main() -> None:
     p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     p.add_argument("--out", type=Path, default=Path("out/directions"))
     p.add_argument("--only", action="append", help="run the defaults and the variants naming this text")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="reuse the (sequence, seed) jobs an interrupted run of the same variants kept",
+    )
     args = p.parse_args()
     try:
         variants = selected(args.only)
@@ -175,9 +183,12 @@ def main() -> None:
     print(machine(), flush=True)
     start = time.perf_counter()
     maps = {s: bm.load_benchmark_map(root, s) for s in sequences}
-    jobs = [(s, seed) for seed in seeds for s in sequences]
-    done = map_jobs(
-        _job, jobs, workers=args.workers, shared={"maps": maps, "data_dir": root, "variants": variants},
+    # Longest drives first, so that no worker is left with a long one at the end.
+    jobs = bm.longest_first([(s, seed) for seed in seeds for s in sequences], root)
+    key = {**job_key(Config(), methods=(METHOD,), data_dir=root), "variants": settings_digest(variants)}
+    done = map_resumable(
+        _job, jobs, out=args.out, key=key, resume=args.resume, workers=args.workers,
+        shared={"maps": maps, "data_dir": root, "variants": variants},
         progress=lambda d, t: print(f"  {d}/{t} jobs, {time.perf_counter() - start:.0f} s", flush=True),
     )  # fmt: skip
     raw: dict[int, dict[str, dict[str, dict[str, Any]]]] = {}
@@ -195,6 +206,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     report.write_results_json(args.out / "directions.json", {"per_seed": per_seed, "raw": raw})
     atomic_write_text(args.out / "directions.md", head + table + "\n")
+    finished(args.out)
     print(head + table)
 
 

@@ -24,7 +24,7 @@ from benchmarks.bench_sim import machine
 from interkey.config import Config
 from interkey.evaluation import real_windows as rw
 from interkey.formats import kitti as kf
-from interkey.segment.model import TreeModel, cached_model, shipped_model
+from interkey.segment.model import Segmenter, cached_model, shipped_model
 
 
 def cell(r: rw.WindowRecord | None) -> str:
@@ -37,7 +37,7 @@ def cell(r: rw.WindowRecord | None) -> str:
     return f"{rank} {'A' if r.accepted else '.'} {err}"
 
 
-def segmented_root(real: Path, out: Path, model_for: Callable[[str], TreeModel]) -> Path:
+def segmented_root(real: Path, out: Path, model_for: Callable[[str], Segmenter]) -> Path:
     """``out/NN/`` for every sequence folder of ``real``: links to its scans and text files and a
     ``labels/`` of ``model_for(NN)``'s labels of every labelled frame."""
     for folder in rw.sequence_folders(real):

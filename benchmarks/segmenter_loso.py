@@ -1,14 +1,16 @@
 """The segmenter, leave-one-sequence-out on the real labelled KITTI scans, beside RangeNet++.
 
 For each of the five sequences of ``real_kitti`` (frames 0-9 each): train on the other four,
-label every point of the fifth, per-class IoU; then the mean over the five folds. A last row
+label every point of the fifth, per-class IoU; then the mean over the five folds. Both the model
+of ``--kind`` (``mlp``: the network distilled from the trees) and the boosted trees (the shipped
+kind, its teacher) are scored, on the same folds. A last row
 trains on simulated scans alone (the simulator at the KITTI routes of the same five sequences,
 true labels, ``--sim-frames`` frames spread over each route) and tests on all 50 real scans: the
 simulator's realism at the point level. The fold models are kept (``--models DIR``) so that the
 real windows can be run with labels from the model that did not see their sequence
 (``benchmarks/real_windows_auto.py``).
 
-    nice -n 10 .venv/bin/python -m benchmarks.segmenter_loso --json out/segmenter_loso.json
+    OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python -m benchmarks.segmenter_loso --json out/segmenter_loso.json
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from interkey.segment.train import (
     POINTS_PER_SCAN,
     SEQUENCES,
     Confusion,
+    distil,
     fit,
     labelled_scans,
     sample,
@@ -76,31 +79,44 @@ def main() -> None:
     ap.add_argument("--sim-frames", type=int, default=8, help="simulated scans per sequence (0: no sim row)")
     ap.add_argument("--no-folds", action="store_true", help="only the sim-trained row")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--kind", choices=("mlp", "trees"), default="trees", help="mlp: also the trees it is from"
+    )
     args = ap.parse_args()
     t0 = time.perf_counter()
     folds: dict[str, dict[str, float | None]] = {}
+    tree_folds: dict[str, dict[str, float | None]] = {}
     total = Confusion.empty()
     for test in () if args.no_folds else SEQUENCES:
         t = time.perf_counter()
-        model, _ = train(labelled_scans(args.real, [s for s in SEQUENCES if s != test]),
-                         meta={"loso_test_sequence": test})  # fmt: skip
+        model, teacher = train(labelled_scans(args.real, [s for s in SEQUENCES if s != test]),
+                               kind=args.kind, meta={"loso_test_sequence": test})  # fmt: skip
         save_model(model, args.models / f"fold_{test}.npz")
         conf = score(model, labelled_scans(args.real, [test]))
         total.counts += conf.counts
         folds[test] = conf.iou()
         print(f"fold {test}: {time.perf_counter() - t:.0f} s  " + row(test, folds[test]), flush=True)
+        if teacher is not model:
+            tree_folds[test] = score(teacher, labelled_scans(args.real, [test])).iou()
+            print(f"   trees {test}: " + row(test, tree_folds[test]), flush=True)
     mean = {c: _mean([folds[s][c] for s in folds]) for c in CLASS_NAMES}
+    tree_mean = {c: _mean([tree_folds[s][c] for s in tree_folds]) for c in CLASS_NAMES}
     sim_iou = None
     if args.sim_frames:
         t = time.perf_counter()
         X, y = sim_training_set(args.data, list(SEQUENCES), args.sim_frames, POINTS_PER_SCAN)
         sim_model = export_sklearn(fit(X, y), CLASS_IDS, {"trained_on": "simulated scans"})
+        if args.kind == "mlp":
+            sim_model = distil(sim_model, X, meta={"trained_on": "simulated scans"})
         sim_iou = score(sim_model, labelled_scans(args.real, list(SEQUENCES))).iou()
         print(f"sim-trained: {time.perf_counter() - t:.0f} s  " + row("sim", sim_iou), flush=True)
     head = "| | " + " | ".join(CLASS_NAMES) + " |"
     lines = [head, "|" + "---|" * (len(CLASS_NAMES) + 1)]
     lines += [row(f"test {s} (train the other four)", folds[s]) for s in folds]
-    lines.append(row("**mean over the 5 folds**", mean))
+    lines.append(row(f"**mean over the 5 folds** ({args.kind})", mean))
+    if tree_folds:
+        lines += [row(f"trees (the teacher), test {s}", tree_folds[s]) for s in tree_folds]
+        lines.append(row("trees (the teacher), mean over the 5 folds", tree_mean))
     lines.append(row("all folds' points pooled", total.iou()))
     if sim_iou is not None:
         lines.append(
@@ -113,8 +129,10 @@ def main() -> None:
     print(f"machine: {machine()}; wall {time.perf_counter() - t0:.0f} s")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"folds": folds, "mean": mean, "pooled": total.iou(), "sim": sim_iou,
-                                         "machine": machine(), "table": lines}, indent=1))  # fmt: skip
+        result = {"kind": args.kind, "folds": folds, "mean": mean, "tree_folds": tree_folds,
+                  "tree_mean": tree_mean, "pooled": total.iou(), "sim": sim_iou, "machine": machine(),
+                  "table": lines}  # fmt: skip
+        args.json.write_text(json.dumps(result, indent=1))
 
 
 def _mean(v: list[float | None]) -> float | None:

@@ -4,14 +4,16 @@ Recall@TopN and Recall@K m against each discrepancy and noise parameter of the s
 worth (each set back to the paper's behaviour alone, and all of them together).
 
     .venv/bin/python -m benchmarks.sensitivity --study world|additions [--sequences 00,02,...]
-        [--seed 0] [--methods interkey] [--workers 2] [--out DIR]
+        [--seed 0] [--methods interkey] [--workers 2] [--out DIR] [--resume]
 
 Protocol (say it next to the numbers): one simulator seed (``--seed``), the benchmark's eight
 sequences (``--sequences``), InterKey only unless ``--methods`` says otherwise, everything else
 the defaults. The databases are built once per distinct describe configuration; the jobs
 (variant x sequence) run on ``--workers`` processes. Writes ``DIR/<study>.json`` (every
 variant's per-sequence and averaged figures) and ``DIR/<study>.md`` (the table) and prints the
-table. Nothing here is tuned: the study measures the defaults, it does not choose them.
+table. Nothing here is tuned: the study measures the defaults, it does not choose them. Every
+finished job is kept beside ``DIR/<study>`` until the study completes; ``--resume`` after an
+interrupt runs only the missing ones (:mod:`benchmarks.resumable`).
 """
 
 from __future__ import annotations
@@ -27,11 +29,12 @@ from interkey import config as cfgmod
 from interkey.config import Config, SimConfig
 from interkey.evaluation import accuracy as bm
 from interkey.evaluation import metrics, report
-from interkey.evaluation.parallel import map_jobs
+from interkey.evaluation.jobcache import job_key
 from interkey.fileio import atomic_write_text
 from interkey.sim.world.discrepancy import DISCREPANCY_KEYS
 
 from .bench_sim import machine
+from .resumable import finished, map_resumable, settings_digest
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -136,6 +139,11 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     p.add_argument("--out", type=Path, default=Path("out/sensitivity"))
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="reuse the (variant, sequence) jobs an interrupted run of the same study kept",
+    )
     args = p.parse_args()
     base = Config()
     base_dict = cfgmod.to_dict(base)
@@ -164,8 +172,10 @@ def main() -> None:
     print(
         f"{len(variants)} variants x {len(sequences)} sequences = {len(jobs)} jobs on {args.workers} workers"
     )
-    done = map_jobs(
-        _job, jobs, workers=args.workers,
+    settings = (args.study, args.seed, methods, [(name, cfgmod.to_dict(c)) for name, c in configs.items()])
+    key = {**job_key(base, methods=methods, data_dir=root), "variants": settings_digest(settings)}
+    done = map_resumable(
+        _job, jobs, out=args.out / args.study, key=key, resume=args.resume, workers=args.workers,
         shared={"bundles": bundles, "configs": configs, "data_dir": root, "seed": args.seed},
         progress=lambda d, t: print(f"  {d}/{t} jobs, {time.perf_counter() - start:.0f} s", flush=True),
     )  # fmt: skip
@@ -190,6 +200,7 @@ def main() -> None:
         f"{len(jobs)} jobs in {bm.format_seconds(wall)} on {args.workers} workers\n\n"
     )
     atomic_write_text(args.out / f"{args.study}.md", head + table)
+    finished(args.out / args.study)
     print(head + table)
 
 

@@ -177,3 +177,53 @@ def test_the_streamed_run_is_detect_then_match(
             assert (a.T_G_Lc.x, a.T_G_Lc.y, a.T_G_Lc.yaw) == (b.T_G_Lc.x, b.T_G_Lc.y, b.T_G_Lc.yaw)
     slim = without_imprints(next(qs for qs in sites if qs.site is not None))
     assert slim.site is not None and slim.site.road.size == slim.site.building.size == 0
+
+
+def test_methods_matched_site_by_site_get_the_records_each_gets_alone(
+    example: dict[str, object], town_drive: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The benchmark matches each site with every method in turn (match_queries_by_method), so
+    that InterKey and Scan Context, which both reach 40 m, share the site's mitigation: each
+    method's records are those it gets alone, with one mitigation per site instead of two."""
+    import interkey.methods
+    from interkey.matching.match import Matcher
+    from interkey.matching.verify import verifier_for
+    from interkey.pipeline import map_geometry
+    from interkey.query import detect_queries, match_queries, match_queries_by_method
+
+    monkeypatch.chdir(town_drive)
+    seq, db = example["seq"], example["db"]
+    cfg = Config()
+    sc_db = interkey.build_database(interkey.read_map("town.osm"), cfg, method="scan-context")
+    matchers = {}
+    for name, d in (("interkey", db), ("scan-context", sc_db)):
+        m = Matcher(d, cfg)  # type: ignore[arg-type]
+        matchers[name] = (m, verifier_for(m.method, map_geometry(None, d, cfg), cfg))  # type: ignore[arg-type]
+    sites = detect_queries(seq, cfg)  # type: ignore[arg-type]
+    detected = sum(qs.site is not None for qs in sites)
+    assert detected >= 5
+    calls: list[int] = []
+    real = interkey.methods.mitigate_site
+
+    def counted(*args: object, **kw: object) -> object:
+        calls.append(1)
+        return real(*args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(interkey.methods, "mitigate_site", counted)
+    together = match_queries_by_method(sites, matchers, cfg.match, odometry=seq.odometry)  # type: ignore[attr-defined]
+    assert len(calls) == detected  # one mitigation per site, shared by the two methods
+    calls.clear()
+    for name, (m, v) in matchers.items():
+        alone = match_queries(sites, m, cfg.match, verifier=v, odometry=seq.odometry)  # type: ignore[attr-defined]
+        assert [(r.index, r.accepted, r.reason) for r in alone] == [
+            (r.index, r.accepted, r.reason) for r in together[name]
+        ]
+        for a, b in zip(alone, together[name], strict=True):
+            assert [(c.index, c.distance, c.fit) for c in a.candidates] == [
+                (c.index, c.distance, c.fit) for c in b.candidates
+            ]
+            assert (a.T_G_Lc is None) == (b.T_G_Lc is None)
+            if a.T_G_Lc is not None:
+                assert (a.T_G_Lc.x, a.T_G_Lc.y, a.T_G_Lc.yaw) == (b.T_G_Lc.x, b.T_G_Lc.y, b.T_G_Lc.yaw)
+    assert len(calls) == 2 * detected  # alone, each method mitigates every site itself
+    assert any(r.accepted for r in together["interkey"])

@@ -82,6 +82,20 @@ def test_scan_context_layout_and_exact_shift():
     assert method.relative_yaw(query, db) == pytest.approx(math.radians(-42.0))
 
 
+def test_scan_context_shifted_rows_are_the_grid_rolled_by_each_sector():
+    """Row s of the shifted query is the (rings, sectors) grid rolled by s sectors, for a grid
+    that is not square and a bit count that does not fill the last byte."""
+    cfg = BaselinesConfig(scan_context_rings=3, scan_context_sectors=7)
+    rng = np.random.default_rng(5)
+    grid = rng.integers(0, 2, (3, 7)).astype(np.uint8)
+    rows = scan_context.shifted(np.packbits(grid.ravel()), cfg)
+    assert rows.shape == (7, 3)  # 21 bits -> 3 bytes
+    for s in range(7):
+        bits = np.unpackbits(rows[s])
+        assert np.array_equal(bits[:21].reshape(3, 7), np.roll(grid, s, axis=1)), s
+        assert not bits[21:].any()
+
+
 def test_scan_context_of_a_quarter_turned_site():
     site = synthetic_site(np.radians([10, 100, 230]), image=SMALL_IMAGE)
     method = get_method("scan-context", SMALL_CFG)
@@ -112,6 +126,26 @@ def test_brisk_follows_rotation_of_a_smooth_image():
         bits, a = brisk.encode(rot, np.zeros(2), 0.1, 12.0)
         assert abs(wrap_angle(a - a0 - math.radians(deg))) < math.radians(5.0)
         assert int(np.bitwise_count(bits ^ bits0).sum()) < 40  # of 512; measured 1-8
+
+
+def test_brisk_turned_in_one_pass_is_each_angle_encoded_alone():
+    """encode_turned (one integral image, every angle's boxes at once) gives, row for row,
+    encode() at that angle, its own orientation (None) included; no angle gives no rows."""
+    rng = np.random.default_rng(2)
+    img = np.zeros((300, 300), bool)
+    for _ in range(12):
+        r, c = rng.integers(0, 300, 2)
+        img[r : r + rng.integers(3, 60), c : c + rng.integers(3, 60)] = True
+    centre = np.array([1.3, -2.1])
+    alphas = (0.4, None, -2.9, 0.4)
+    rows, angles = brisk.encode_turned(img, centre, 0.1, 12.0, alphas)
+    assert rows.shape == (4, 64) and angles[0] == angles[3] == 0.4
+    for k, a in enumerate(alphas):
+        bits, alpha = brisk.encode(img, centre, 0.1, 12.0, alpha=a)
+        assert np.array_equal(rows[k], bits) and angles[k] == alpha
+    assert np.array_equal(rows[0], rows[3]) and not np.array_equal(rows[0], rows[2])
+    empty, none = brisk.encode_turned(img, centre, 0.1, 12.0, ())
+    assert empty.shape == (0, 64) and none == ()
 
 
 def test_brisk_on_a_site():

@@ -94,3 +94,24 @@ def test_a_job_file_of_another_config_is_not_reused(
     assert cache.load(("07", 1), key) == (None, None)
     cache.clear()
     assert not cache.folder.exists()
+
+
+def test_jobs_are_handed_to_the_workers_longest_drive_first(tmp_path: Path) -> None:
+    """On several workers the benchmark submits its jobs by the length of their KITTI drive (the
+    poses file's lines), longest first, keeping the given order among equals; a sequence without
+    a poses file counts as empty (its job reports the missing file itself)."""
+    poses = tmp_path / "kitti_odometry" / "poses"
+    poses.mkdir(parents=True)
+    for sequence, frames in (("00", 30), ("05", 10), ("07", 30)):
+        (poses / f"{sequence}.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * frames)
+    jobs = [("05", 0), ("07", 0), ("99", 0), ("00", 0), ("05", 1), ("07", 1)]
+    assert bm.longest_first(jobs, tmp_path) == [
+        ("07", 0),
+        ("00", 0),
+        ("07", 1),
+        ("05", 0),
+        ("05", 1),
+        ("99", 0),
+    ]
+    # The poses may also sit directly in the folder given (kitti_odometry/ itself).
+    assert bm.longest_first(jobs, tmp_path / "kitti_odometry") == bm.longest_first(jobs, tmp_path)

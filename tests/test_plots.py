@@ -132,3 +132,53 @@ def test_plot_sequence_draws_the_buildings_on_the_matches_figure(tmp_path, monke
     plots.plot_sequence(tmp_path, "07", {"interkey": ev}, data=None, intersections_xy=GT[:2])
     assert seen["plot_matches"]["buildings"] == [building]
     assert seen["plot_localization"]["buildings"] == [building]
+
+
+@pytest.mark.parametrize(
+    ("corner_xy", "expected"),
+    [
+        ((-9.0, -9.0), "upper left"),  # the upper right holds the one stray point
+        ((9.0, 9.0), "upper left"),
+        ((-9.0, 9.0), "lower left"),
+    ],
+)
+def test_the_legend_goes_to_the_corner_with_fewest_points(corner_xy, expected):
+    from matplotlib.figure import Figure
+
+    ax = Figure().add_subplot()
+    ax.set_xlim(-10.0, 10.0)
+    ax.set_ylim(-10.0, 10.0)
+    rng = np.random.default_rng(0)
+    crowd = np.asarray(corner_xy) + rng.uniform(-0.5, 0.5, (50, 2))
+    stray = np.array([[8.0, 8.0], [-8.0, 8.5], [-8.5, 8.0], [8.0, -8.0]])[
+        : 4 if corner_xy == (-9.0, 9.0) else 1
+    ]
+    assert plots._clearest_corner(ax, [crowd, stray]) == expected
+    # A trajectory along three sides leaves the fourth corner: the lower right one.
+    edge = np.linspace(-9.5, 9.5, 40)
+    sides = [np.column_stack((edge, np.full(40, 9.5))), np.column_stack((np.full(40, -9.5), edge)),
+             np.column_stack((edge[:15], np.full(15, -9.5)))]  # fmt: skip
+    assert plots._clearest_corner(ax, sides) == "lower right"
+
+
+def test_the_figures_of_several_sequences_drawn_on_two_processes_are_those_drawn_in_one(tmp_path):
+    from types import SimpleNamespace
+
+    ev = SimpleNamespace(
+        gt_xy=GT, est_xy=GT + 3.0, errors=np.full(len(GT), 3.0 * np.sqrt(2.0)),
+        query_xy=GT[::50], top1_xy=GT[::50], top1_true=np.array([True, False, True, True]),
+        matches_intersections=True, recall_topn=np.linspace(0.5, 1.0, 10),
+        pr=precision_recall(np.array([10.0, 20.0, 30.0, 40.0]), np.array([True, False, True, True])),
+    )  # fmt: skip
+    figures = {
+        s: {"evaluations": {"interkey": ev}, "data": None, "intersections_xy": GT[:2]} for s in ("00", "07")
+    }
+    one = plots.plot_sequences(tmp_path / "one", figures, workers=1)
+    two = plots.plot_sequences(tmp_path / "two", figures, workers=2)
+    assert [p.name for p in one] == [p.name for p in two]
+    assert sorted(p.name for p in one) == sorted(
+        f"{kind}_{s}{tail}" for s in ("00", "07") for kind, tail in
+        (("localization", "_interkey.png"), ("matches", "_interkey.png"), ("curves", ".png"))
+    )  # fmt: skip
+    for a, b in zip(one, two, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name

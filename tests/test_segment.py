@@ -3,6 +3,7 @@ file refusals, label maps, `interkey segment` and `--labels auto`."""
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import shutil
@@ -17,6 +18,7 @@ from interkey.segment.classes import CLASS_IDS, class_index
 from interkey.segment.label_maps import PRESETS, load_label_map, preset_path
 from interkey.segment.model import (
     FORMAT_VERSION,
+    NetModel,
     TreeModel,
     float32_at_most,
     load_model,
@@ -87,6 +89,35 @@ def test_bad_input_is_segmented_with_a_warning(caplog):
     assert ft.scan_features(np.zeros((0, 4), np.float32)).shape == (0, len(ft.FEATURE_NAMES))
 
 
+def test_rows_and_representatives_are_the_full_features():
+    pts = np.concatenate([plane(), wall()])
+    full = ft.scan_features(pts)
+    rows = np.array([0, 17, 20000, 24999, 17])
+    assert np.array_equal(ft.scan_features(pts, rows), full[rows])
+    X, first, inverse = ft.representative_features(pts)
+    assert np.array_equal(X, full[first])
+    f2, i2 = ft.representatives(pts)
+    assert np.array_equal(first, f2) and np.array_equal(inverse, i2)
+    # Every point lies in its representative's 0.25 m voxel, and each voxel has one representative.
+    cell = np.floor((pts[:, :3].astype(np.float64) + ft.EXTENT_M) / ft.REPRESENTATIVE_M)
+    assert np.array_equal(cell, cell[first][inverse])
+    assert len(np.unique(cell[first], axis=0)) == len(first)
+
+
+def test_closed_form_shape_equals_eigh():
+    rng = np.random.default_rng(5)
+    for k in range(300):
+        a = rng.normal(size=(3, 3)) * rng.uniform(0.01, 3, size=3)
+        if k % 3 == 0:
+            a[:, 2] *= 1e-3  # flat, as ground and walls are
+        c = a @ a.T
+        got = ft._shape(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2])
+        w, v = np.linalg.eigh(c)
+        l3, l2, l1 = max(w[0], 0), max(w[1], 0), w[2]
+        want = ((l1 - l2) / l1, (l2 - l3) / l1, l3 / l1, 1 - abs(v[2, 0]), abs(v[2, 2]))
+        np.testing.assert_allclose(got, want, atol=1e-6)
+
+
 def test_class_index_folds_and_ignores():
     raw = np.array([40, 60, 252, 0, 1, 81, 50 | (7 << 16)], dtype=np.uint32)
     assert class_index(raw).tolist() == [0, 0, 10, -1, -1, 11, 5]
@@ -148,12 +179,70 @@ def test_model_file_round_trip_and_refusals(tmp_path):
     assert "cut.npz" in str(e.value)
     other = tmp_path / "other.npz"
     shutil.copy(npz, other)
-    manifest_path(other).write_text(json.dumps(meta | {"format_version": FORMAT_VERSION + 1}))
-    with pytest.raises(InputFileError, match="format version"):
-        load_model(other)
+    for version in (FORMAT_VERSION + 1, 1):  # 1: the trees-only layout before the kinds
+        manifest_path(other).write_text(json.dumps(meta | {"format_version": version}))
+        with pytest.raises(InputFileError, match="format version"):
+            load_model(other)
     manifest_path(other).write_text(json.dumps(meta | {"features": ["z"]}))
     with pytest.raises(InputFileError, match="other features"):
         load_model(other)
+
+
+def test_feature_tables_map_to_quantiles():
+    from interkey.segment.model import feature_tables, map_features
+
+    rng = np.random.default_rng(8)
+    X = np.column_stack([
+        rng.exponential(3.0, 20000),  # heavy tail
+        np.where(rng.random(20000) < 0.3, -1.0, rng.random(20000)),  # a point mass (-1: no shape)
+        np.full(20000, 2.0),  # constant
+    ] + [rng.normal(size=20000)] * (len(ft.FEATURE_NAMES) - 3)).astype(np.float32)  # fmt: skip
+    tables = feature_tables(X)
+    Z = map_features(X, *tables)
+    order = np.argsort(X[:, 0])
+    assert np.all(np.diff(Z[order, 0]) >= 0)  # increasing
+    # About uniform on [-1.7, 1.7]: the quantile, not the value, reaches the network.
+    np.testing.assert_allclose(np.quantile(Z[:, 0], [0.1, 0.5, 0.9]), [-1.36, 0.0, 1.36], atol=0.05)
+    assert np.ptp(Z[X[:, 1] == -1.0, 1]) == 0 and np.all(Z[:, 2] == 0)
+    out = map_features(np.full((1, X.shape[1]), 1e9, np.float32), *tables)
+    assert out[0, 0] == pytest.approx(1.7)  # beyond the table: its last value
+
+
+@functools.cache
+def tiny_net() -> tuple[NetModel, TreeModel, np.ndarray]:
+    from interkey.segment.train import distil
+
+    teacher, _, X = tiny_model()
+    # The teacher scores points drawn like its training set: more of them than it was trained on.
+    XS = np.random.default_rng(4).normal(size=(10000, X.shape[1])).astype(np.float32)
+    return distil(teacher, XS, {"hidden": (32,), "max_iter": 40}), teacher, X
+
+
+def test_distilled_net_follows_its_teacher_and_round_trips(tmp_path):
+    net, teacher, X = tiny_net()
+    assert net.kind == "mlp" and [w.shape for w in net.weights] == [(len(ft.FEATURE_NAMES), 32), (32, 4)]
+    Xt = np.random.default_rng(11).normal(size=(3000, X.shape[1])).astype(np.float32)
+    assert np.mean(net.predict_index(Xt) == teacher.predict_index(Xt)) > 0.9
+    npz = tmp_path / "net.npz"
+    save_model(net, npz)
+    back = load_model(npz)
+    assert isinstance(back, NetModel) and np.array_equal(back.predict(Xt), net.predict(Xt))
+    meta = json.loads(manifest_path(npz).read_text())
+    assert meta["kind"] == "mlp" and meta["layers"] == [32, 4]
+    # The standardisation folded into the first layer is the network that was trained.
+    assert back.scores(Xt).dtype == np.float32
+    # Another kind, and arrays that do not chain, are refused naming the file.
+    manifest_path(npz).write_text(json.dumps(meta | {"kind": "forest"}))
+    with pytest.raises(InputFileError, match="kind 'forest'") as e:
+        load_model(npz)
+    assert "net.json" in str(e.value)
+    arrays = net.arrays() | {"w1": np.zeros((31, 4), np.float32)}
+    np.savez(npz, **arrays)
+    from interkey.segment.model import sha256
+
+    manifest_path(npz).write_text(json.dumps(meta | {"sha256": sha256(npz)}))
+    with pytest.raises(InputFileError, match="inconsistent"):
+        load_model(npz)
 
 
 def test_shipped_model_loads_and_labels_a_scan():
@@ -161,7 +250,7 @@ def test_shipped_model_loads_and_labels_a_scan():
     if not path.is_file():
         pytest.skip(f"{path}: not trained yet (make segmenter)")
     model = load_model(path)
-    assert path.stat().st_size < 5e6
+    assert path.stat().st_size < 1e6 and model.kind in ("mlp", "trees")
     assert (path.parent / "LICENSE-segmenter.txt").is_file()
     labels = model.label_scan(np.concatenate([plane(), wall()]))
     assert set(np.unique(labels)) <= set(CLASS_IDS.tolist())
@@ -239,8 +328,8 @@ def kitti_folder(root: Path, frames: int = 2, labels: bool = False) -> Path:
 
 @pytest.fixture
 def tiny_shipped(tmp_path, monkeypatch):
-    """A tiny model standing in for the shipped one (the env var of --labels auto)."""
-    model, _, _ = tiny_model()
+    """A tiny network standing in for the shipped one (the env var of --labels auto)."""
+    model, _, _ = tiny_net()
     npz = tmp_path / "model" / "m.npz"
     save_model(model, npz)
     monkeypatch.setenv("INTERKEY_SEGMENTER_MODEL", str(npz))

@@ -134,7 +134,9 @@ def test_a_file_size_limit_during_the_split_is_one_line_naming_the_file(tmp_path
 
 
 def test_sighup_during_a_build_is_like_sigterm(tmp_path: Path) -> None:
-    """A hang-up while the map is split: ``terminated (hang-up)``, exit 129, no spill folder."""
+    """A hang-up while the map is split: ``terminated (hang-up)``, exit 129, no spill folder. The
+    command runs as from a terminal, with SIGHUP at its default: a suite started under ``nohup``
+    passes SIGHUP ignored to its children, and the command then rightly goes on (``signals``)."""
     exe = Path(sys.executable).with_name("interkey")
     region = tmp_path / "r.osm"
     from interkey.sim.region import write_region
@@ -145,6 +147,7 @@ def test_sighup_during_a_build_is_like_sigterm(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(tmp_path.glob(".interkey-tiles-*/*.pkl")):

@@ -27,13 +27,14 @@ by side; a new method is one class here and its own module beside them.
 from __future__ import annotations
 
 import dataclasses
+import threading
 from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
 from .baselines import brisk, brisk_cv, scan_context
-from .config import Config, MatchConfig
+from .config import Config, DescribeConfig, MatchConfig
 from .describe import default_policy, describe_shifted
 from .describe.hamming import BinaryIndex, HammingIndex
 from .describe.mitigate import NO_SHIFT, Mitigation, mitigate_site, shift_buildings
@@ -65,6 +66,27 @@ def over_shifts(
         return first
     rest = [describe(shift_buildings(mit, s)).keypoints for s in shifts[1:]]
     return dataclasses.replace(first, keypoints=first.keypoints + tuple(k for kps in rest for k in kps))
+
+
+_LAST_SITE = threading.local()
+"""Per thread: the last site mitigated and its mitigations by (reach, describe settings)."""
+
+
+def mitigated(site: Site, cfg: DescribeConfig, reach_m: float) -> Mitigation:
+    """:func:`~interkey.describe.mitigate.mitigate_site` of ``site``, computed once per site, reach
+    and settings while ``site`` is the last site asked for: methods that describe the same site
+    one after the other (the benchmark's, which all describe each site in turn) share it -- InterKey
+    and Scan Context reach 40 m, both BRISKs their pattern's extent. Only the last site is held,
+    so nothing grows with the sequence. Mitigations are never modified after they are made."""
+    held = getattr(_LAST_SITE, "entry", None)
+    if held is None or held[0] is not site:
+        held = (site, {})
+        _LAST_SITE.entry = held
+    key = (float(reach_m), cfg)
+    mit = held[1].get(key)
+    if mit is None:
+        mit = held[1][key] = mitigate_site(site, cfg, reach_m=float(reach_m))
+    return mit
 
 
 class DescriptorMethod(Protocol):
@@ -139,7 +161,7 @@ class _Base:
         return 0.0
 
     def _mitigate(self, site: Site, reach_m: float) -> Mitigation:
-        return mitigate_site(site, self.cfg.describe, reach_m=max(reach_m, self.cfg.describe.outer_radius_m))
+        return mitigated(site, self.cfg.describe, max(reach_m, self.cfg.describe.outer_radius_m))
 
 
 class InterKeyMethod(_Base):

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -219,14 +219,49 @@ def match_queries(
     how well the window's points fit the map at each, and with ``odometry`` ((N, 4, 4) ``T_O_L``
     of every frame) and ``cfg.landmark_memory`` each window's also by what the earlier windows of
     the same intersection registered (:func:`~interkey.matching.landmark_memory.remember`)."""
-    match_site = _site_matcher(matcher, cfg, prior_xy, verifier)
+    [records] = match_queries_by_method(
+        sites, {"": (matcher, verifier)}, cfg, prior_xy=prior_xy, odometry=odometry
+    ).values()
+    return records
+
+
+def match_queries_by_method(
+    sites: Iterable[QuerySite],
+    matchers: Mapping[str, tuple[Matcher, GeometricVerifier | None]],
+    cfg: MatchConfig,
+    *,
+    prior_xy: np.ndarray | None = None,
+    odometry: np.ndarray | None = None,
+) -> dict[str, list[QueryRecord]]:
+    """:func:`match_queries` of the same sites with several matchers (method name -> its matcher
+    and verifier), site by site: each site is matched by every method in turn before the next,
+    so that the methods share the work they have in common on it (the mitigation,
+    :func:`interkey.methods.mitigated`) and a stream of sites is read once. The records of each
+    method are those :func:`match_queries` gives it alone."""
+    fns = {name: _site_matcher(m, cfg, prior_xy, v) for name, (m, v) in matchers.items()}
+    kept: list[QuerySite] = []
+    matched: dict[str, list[SiteMatch | None]] = {name: [] for name in fns}
     # One site at a time, kept without its imprints once matched (``sites`` may be a stream,
     # :func:`iter_queries`): what follows reads only the sites' positions and frames.
-    matched = [
-        (without_imprints(qs), match_site(qs.site, qs.scan) if qs.site is not None else None) for qs in sites
-    ]
-    kept = [qs for qs, _ in matched]
-    matches = [m for _, m in matched]
+    for qs in sites:
+        for name, match_site in fns.items():
+            matched[name].append(match_site(qs.site, qs.scan) if qs.site is not None else None)
+        kept.append(without_imprints(qs))
+    return {
+        name: _remembered(kept, matched[name], verifier, odometry, cfg)
+        for name, (_, verifier) in matchers.items()
+    }
+
+
+def _remembered(
+    kept: list[QuerySite],
+    matches: list[SiteMatch | None],
+    verifier: GeometricVerifier | None,
+    odometry: np.ndarray | None,
+    cfg: MatchConfig,
+) -> list[QueryRecord]:
+    """The records of one method's matches, each window's decision also weighed by what the
+    earlier windows of the same intersection registered where ``cfg.landmark_memory`` asks."""
     if verifier is not None and odometry is not None and cfg.landmark_memory > 0:
         matches = remember(
             [qs.site for qs in kept],

@@ -82,6 +82,56 @@ def _smoothed(integral: np.ndarray, rc: np.ndarray, sigma: np.ndarray, m: int) -
     return s / area
 
 
+def _own_orientation(val: np.ndarray) -> float:
+    """BRISK's orientation (radians, counter-clockwise in S) from the smoothed intensities
+    ``val`` (60,) of the unturned pattern: the mean gradient over the long pairs."""
+    pts, _, _, long_ = _pattern()
+    dp = pts[long_[:, 1]] - pts[long_[:, 0]]
+    w = (val[long_[:, 1]] - val[long_[:, 0]]) / np.einsum("ij,ij->i", dp, dp)
+    g = (dp * w[:, None]).mean(axis=0)
+    return math.atan2(g[1], g[0])
+
+
+def encode_turned(
+    image: np.ndarray,
+    centre: np.ndarray,
+    resolution: float,
+    radius_m: float,
+    alphas: tuple[float | None, ...],
+) -> tuple[np.ndarray, tuple[float, ...]]:
+    """BRISK of ``image`` (M, M) bool at ``centre`` (2,) metres in frame S, once per angle of
+    ``alphas``: the pattern turned by it (radians, counter-clockwise in S) or, for ``None``, by
+    BRISK's own mean-gradient orientation.
+
+    Returns the (len(alphas), 64) uint8 descriptors and their orientations (radians). The image's
+    integral and every turned pattern's box means are computed once for all angles: row k is
+    bit for bit :func:`encode` with ``alpha=alphas[k]``."""
+    m = image.shape[0]
+    pts, sig, short, _ = _pattern()
+    scale = radius_m / resolution / float(_RADII[-1])  # pattern unit -> px
+    integral = cv2.integral(np.ascontiguousarray(image, dtype=np.uint8))
+    c = metric_to_pixel(centre, m, resolution)[0]
+    sigma = sig * scale
+
+    def rows_cols(points: np.ndarray) -> np.ndarray:
+        # (x right, y up) pattern offsets -> (row, col)
+        return np.column_stack((c[0] - points[:, 1] * scale, c[1] + points[:, 0] * scale))
+
+    if any(a is None for a in alphas):
+        own = _own_orientation(_smoothed(integral, rows_cols(pts), sigma, m))
+    angles = tuple(own if a is None else float(a) for a in alphas)
+    if not angles:
+        return np.zeros((0, NBYTES), np.uint8), ()
+    turned = []
+    for alpha in angles:
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        turned.append(rows_cols(pts @ np.array([[ca, sa], [-sa, ca]])))
+    n = len(pts)
+    val = _smoothed(integral, np.concatenate(turned), np.tile(sigma, len(angles)), m).reshape(-1, n)
+    bits = val[:, short[:, 1]] > val[:, short[:, 0]]
+    return np.packbits(bits, axis=1, bitorder="big"), angles
+
+
 def encode(
     image: np.ndarray,
     centre: np.ndarray,
@@ -95,29 +145,8 @@ def encode(
     mean-gradient orientation.
 
     Returns the (64,) uint8 descriptor and its orientation alpha (radians, counter-clockwise in S)."""
-    m = image.shape[0]
-    pts, sig, short, long_ = _pattern()
-    scale = radius_m / resolution / float(_RADII[-1])  # pattern unit -> px
-    integral = cv2.integral(np.ascontiguousarray(image, dtype=np.uint8))
-    c = metric_to_pixel(centre, m, resolution)[0]
-    sigma = sig * scale
-
-    def sample(points: np.ndarray) -> np.ndarray:
-        # (x right, y up) pattern offsets -> (row, col)
-        rc = np.column_stack((c[0] - points[:, 1] * scale, c[1] + points[:, 0] * scale))
-        return _smoothed(integral, rc, sigma, m)
-
-    if alpha is None:
-        val = sample(pts)
-        dp = pts[long_[:, 1]] - pts[long_[:, 0]]
-        w = (val[long_[:, 1]] - val[long_[:, 0]]) / np.einsum("ij,ij->i", dp, dp)
-        g = (dp * w[:, None]).mean(axis=0)
-        alpha = math.atan2(g[1], g[0])
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    turned = pts @ np.array([[ca, sa], [-sa, ca]])
-    val = sample(turned)
-    bits = val[short[:, 1]] > val[short[:, 0]]
-    return np.packbits(bits, bitorder="big"), alpha
+    bits, angles = encode_turned(image, centre, resolution, radius_m, (alpha,))
+    return bits[0], angles[0]
 
 
 def describe_mitigated(
@@ -133,8 +162,10 @@ def describe_mitigated(
     if not mit.ok or mit.refined is None:
         return Description((), reason=mit.reason, refined=None, branches=len(mit.branches))
     x, y = float(mit.refined[0]), float(mit.refined[1])
-    keypoints = []
-    for angle in orientations if orientations is not None else (None,):
-        bits, alpha = encode(mit.combined, mit.refined, mit.resolution, cfg.brisk_radius_m, alpha=angle)
-        keypoints.append(Keypoint(bits=bits, pose=SE2(x, y, alpha), symmetric=symmetric))
+    wanted = tuple(orientations) if orientations is not None else (None,)
+    rows, angles = encode_turned(mit.combined, mit.refined, mit.resolution, cfg.brisk_radius_m, wanted)
+    keypoints = [
+        Keypoint(bits=bits, pose=SE2(x, y, a), symmetric=symmetric)
+        for bits, a in zip(rows, angles, strict=True)
+    ]
     return Description(tuple(keypoints), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))

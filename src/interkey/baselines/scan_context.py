@@ -17,6 +17,7 @@ relative yaw.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -96,9 +97,17 @@ def shifted(query: np.ndarray, cfg: BaselinesConfig) -> np.ndarray:
     H(row s, d) = H(q, roll_s(d)) (module docstring)."""
     rings, sectors = cfg.scan_context_rings, cfg.scan_context_sectors
     q = np.unpackbits(np.asarray(query, dtype=np.uint8), bitorder="big")[: rings * sectors]
-    grid = q.reshape(rings, sectors)
-    rolled = np.stack([np.roll(grid, s, axis=1).ravel() for s in range(sectors)])
-    return np.packbits(rolled, axis=1, bitorder="big")
+    return np.packbits(q[_roll_index(rings, sectors)], axis=1, bitorder="big")
+
+
+@lru_cache(maxsize=8)
+def _roll_index(rings: int, sectors: int) -> np.ndarray:
+    """(sectors, rings * sectors) int: row s gathers the bits of ``np.roll(grid, s, axis=1)``
+    from the flat (ring-major) grid, so that all shifts are one fancy index."""
+    flat = np.arange(rings * sectors).reshape(rings, sectors)
+    index = np.stack([np.roll(flat, s, axis=1).ravel() for s in range(sectors)])
+    index.setflags(write=False)
+    return index
 
 
 def shift_to_yaw(shift: int, cfg: BaselinesConfig) -> float:

@@ -78,25 +78,27 @@ def _report(
     extra: dict[str, object] | None = None,
     published: bool = True,
     other_seeds: dict[int, dict[str, dict[str, bm.MethodRun]]] | None = None,
+    workers: int = 1,
 ) -> dict[str, object]:
     """``results.json``, ``tables.md``, ``config.yaml``, every run's GeoJSON / GPX and every
     sequence's figures in ``out`` (figures and files of the first seed's runs, ``runs``; the
-    tables over all seeds)."""
+    tables over all seeds; the figures drawn on up to ``workers`` processes)."""
     from ..evaluation import accuracy as bm
-    from ..viz.results import plot_sequence
+    from ..viz.results import plot_sequences
 
     summary = bm.write_report(
         out, runs, bundles, cfg, label=label, extra=extra, published=published, other_seeds=other_seeds
     )
-    for s, by_method in runs.items():
-        plot_sequence(
-            out,
-            s,
-            {m: mr.evaluation for m, mr in by_method.items()},
-            data=bundles[s].data,
-            intersections_xy=bundles[s].intersections_xy,
-            projection=bundles[s].projection,
-        )
+    figures = {
+        s: {
+            "evaluations": {m: mr.evaluation for m, mr in by_method.items()},
+            "data": bundles[s].data,
+            "intersections_xy": bundles[s].intersections_xy,
+            "projection": bundles[s].projection,
+        }
+        for s, by_method in runs.items()
+    }
+    plot_sequences(out, figures, workers=workers)
     from ..viz.html_report import write_html_report
 
     write_html_report(out, runs, bundles, title=label)  # index.html, embedding the tables and figures
@@ -366,6 +368,8 @@ def benchmark(
                 cache.save(job, key, done[job])
                 _print_sequence_line(job, done[job])
         else:
+            # Longest drives first, so that no worker is left with a long one at the end.
+            todo = bm.longest_first(todo, root)
             with progress_bar(f"{len(todo)} jobs on {n_workers} workers") as progress:
                 computed = map_jobs(
                     bm.benchmark_job, todo, workers=n_workers, shared=shared, progress=progress,
@@ -387,6 +391,7 @@ def benchmark(
             tmp, runs_by_seed[first], bundles, bm.with_seed(cfg, first), label=label,
             extra={"wall_s": round(wall, 1), "workers": n_workers, "jobs_reused": len(jobs) - len(todo)},
             other_seeds={k: v for k, v in runs_by_seed.items() if k != first},
+            workers=worker_count(workers, len(names)),
         )  # fmt: skip
     _print_tables(summary, label)
     console.print(

@@ -45,7 +45,7 @@ from ..osm.graph import drivable_graph, intersection_nodes
 from ..osm.read import read_map
 from ..pipeline import RunResult, localize_frames, tracking_for, wants_map_geometry
 from ..progress import ProgressFn
-from ..query import QuerySite, detect_queries, match_queries
+from ..query import QuerySite, detect_queries, match_queries_by_method
 from ..track.register import MapGeometry
 from ..types import MapData, Scan, ScanSequence
 from . import metrics, report, spread
@@ -196,10 +196,14 @@ def evaluate_sites(
     geometry = MapGeometry.build(bundle.data, cfg.register) if wanted else None
     tracking = tracking_for(sites, geometry, cfg.register)
     junctions = geometry.junctions if geometry is not None else None
+    matchers = {}
     for name, db in bundle.databases.items():
         matcher = Matcher(db, cfg)
-        verifier = verifier_for(matcher.method, geometry, cfg)
-        records = match_queries(sites, matcher, cfg.match, verifier=verifier, odometry=seq.odometry)
+        matchers[name] = (matcher, verifier_for(matcher.method, geometry, cfg))
+    # Site by site, every method in turn: they share each site's mitigation.
+    by_method = match_queries_by_method(sites, matchers, cfg.match, odometry=seq.odometry)
+    for name, db in bundle.databases.items():
+        records = by_method[name]
         poses, source = localize_frames(
             records, seq.odometry, cfg.localize, tracking=tracking, junctions_xy=junctions
         )
@@ -324,6 +328,29 @@ class _ScanTap:
         s = self._seq.scan(k)
         self._on_scan(int(k), s)
         return s
+
+
+def longest_first(jobs: Sequence[tuple[str, int]], data_dir: Path) -> list[tuple[str, int]]:
+    """The (sequence, seed) jobs ordered by the length of their KITTI drive (frames of
+    ``kitti_odometry/poses/NN.txt``), longest first, ties in their given order: on a few workers
+    the long drives then start first and the short ones fill in at the end."""
+    frames: dict[str, int] = {}
+    for sequence, _ in jobs:
+        frames.setdefault(sequence, _drive_frames(Path(data_dir), sequence))
+    return sorted(jobs, key=lambda job: -frames[job[0]])
+
+
+def _drive_frames(data_dir: Path, sequence: str) -> int:
+    """Lines of the sequence's KITTI poses file under ``data_dir`` (the shared data folder or its
+    ``kitti_odometry/``, as :func:`~interkey.sim.routes.kitti_route` reads it); 0 without one (the
+    job itself then says what is missing)."""
+    for root in (data_dir / "kitti_odometry", data_dir):
+        try:
+            with open(root / "poses" / f"{sequence}.txt", "rb") as fh:
+                return sum(1 for _ in fh)
+        except OSError:
+            continue
+    return 0
 
 
 def with_seed(cfg: Config, seed: int) -> Config:

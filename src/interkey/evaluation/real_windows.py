@@ -58,7 +58,7 @@ from . import accuracy
 from .evaluate import judge_query
 
 if TYPE_CHECKING:
-    from ..segment.model import TreeModel
+    from ..segment.model import Segmenter
 
 MODES = ("defaults", "paper")
 """The two configurations every window is run in: the defaults, and the paper's method as
@@ -464,7 +464,7 @@ def run_windows(
     seeds: Sequence[int] = (),
     map_path: Path | None = None,
     progress: ProgressFn | None = None,
-    segmenter: Callable[[WindowSpec], TreeModel] | None = None,
+    segmenter: Callable[[WindowSpec], Segmenter] | None = None,
 ) -> RealWindows:
     """Every window of ``windows`` (folders under ``root``, checked by :func:`check_windows`) for
     every method and mode, from the real scans (ground truth as odometry) and, for each of

@@ -1,13 +1,16 @@
 """Per-point features of one LiDAR scan, from its geometry and remission alone.
 
 Every feature is computed in the scan's own frame L (x forward, y left, z up, metres) from grids
-and voxels that numba kernels fill in one pass over the points; no neighbour search, so a scan of
-120 k points costs a few milliseconds. The features (:data:`FEATURE_NAMES`, in column order):
+and voxels that numba kernels fill in a few passes over the points; no neighbour search. The
+points are hashed once, into 0.25 m voxels (:data:`REPRESENTATIVE_M`) whose moments are summed
+into the shape voxels, the covariance shapes come in closed form, and only the rows asked for are
+written (:func:`representative_features`: one point per 0.25 m voxel), so a scan of 120 k points
+costs about 15 ms on one core. The features (:data:`FEATURE_NAMES`, in column order):
 
 * ``z``, ``range`` -- the point itself: height in L and horizontal range (the lateral offset and
   the beam's elevation were tried and dropped: they learn the layout of the training streets,
   leave-one-sequence-out building IoU 10 -> 28 on 00 without them).
-* ``remission`` and its mean over the point's fine voxel.
+* ``remission`` and its mean over the point's 0.5 m voxel.
 * ``h`` -- height above a local ground model: the lowest point of every 1 m cell, opened (erosion
   then dilation over :data:`GROUND_WINDOW` cells) so that cars, walls and bushes do not lift it,
   empty cells filled from their neighbours, else from the sensor height.
@@ -53,10 +56,16 @@ VOXELS_M = (0.5, 1.5, 3.0)
 EXTENT_M = 102.4
 """Half the side of the grids, metres; points beyond are put in the border cells."""
 
-REPRESENTATIVE_M = 0.2
-"""Voxel edge of :func:`representatives`: the classifier labels one point per voxel of this size
-and its label goes to every point of the voxel (a third to a quarter of the points of a KITTI scan
-get classified; the classes of a 0.2 m voxel rarely differ)."""
+REPRESENTATIVE_M = 0.25
+"""Edge of the fine voxels, metres: the classifier labels one point per fine voxel (its first) and
+its label goes to every point of the voxel (about a fifth to a quarter of the points of a KITTI
+scan get classified; the classes of a 0.25 m voxel rarely differ). The shape voxels
+(:data:`VOXELS_M`) are unions of fine voxels, so their moments are sums of the fine voxels' and
+the points are hashed once."""
+
+_LEVELS = tuple(round(v / REPRESENTATIVE_M) for v in VOXELS_M)
+"""Fine voxels per edge of each shape voxel (2, 6, 12)."""
+assert all(abs(f * REPRESENTATIVE_M - v) < 1e-9 for f, v in zip(_LEVELS, VOXELS_M, strict=True))
 
 MIN_POINTS = 1000
 """Fewer points than this: features are computed but warned about (not a LiDAR sweep)."""
@@ -84,42 +93,50 @@ _POINT_COLUMNS = 13
 """Columns before the voxel features."""
 
 
-def scan_features(points: np.ndarray) -> np.ndarray:
-    """(N, F) float32 features (:data:`FEATURE_NAMES`) of one scan's (N, 4) float32 points (x, y, z
-    in metres, frame L; remission in [0, 1]). An (N, 3) array is taken as a scan without
-    remission (warned about). Rows that are not finite get zero features."""
+def scan_features(points: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    """(R, F) float32 features (:data:`FEATURE_NAMES`) of the points ``rows`` ((R,) int indices;
+    default every point, R = N) of one scan's (N, 4) float32 points (x, y, z in metres, frame L;
+    remission in [0, 1]). The grids and voxels are filled from every point; only the rows asked
+    for are written. An (N, 3) array is taken as a scan without remission (warned about). Rows
+    that are not finite get zero features."""
     pts = _checked(points)
     n = len(pts)
     if n == 0:
         return np.zeros((0, len(FEATURE_NAMES)), dtype=np.float32)
-    return _features(pts, GROUND_CELL_M, GROUND_WINDOW, COLUMN_CELL_M, np.array(VOXELS_M), EXTENT_M)
+    _, inverse, mom, cells, g0 = _fine_voxels(pts, EXTENT_M)
+    rows = np.arange(n, dtype=np.int64) if rows is None else np.asarray(rows, dtype=np.int64)
+    return _features(pts, rows, inverse[rows], mom, cells, g0, *_grid_args())
 
 
-def representatives(points: np.ndarray, size: float = REPRESENTATIVE_M) -> tuple[np.ndarray, np.ndarray]:
-    """``(first, inverse)``: (V,) int64 index of the first point of each occupied voxel of edge
-    ``size`` metres (frame L) and (N,) int64 voxel of each point, so that
+def representative_features(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(X, first, inverse)`` of one scan's (N, 4) float32 points: (V, F) float32 features of
+    the first point of each occupied fine voxel (:data:`REPRESENTATIVE_M`), its (V,) int64 index
+    and the (N,) int64 voxel of each point, so that ``labels[inverse]`` spreads one label per voxel
+    to its points. What :meth:`~interkey.segment.model.Segmenter.label_scan` classifies."""
+    pts = _checked(points)
+    if len(pts) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return np.zeros((0, len(FEATURE_NAMES)), dtype=np.float32), empty, empty
+    first, inverse, mom, cells, g0 = _fine_voxels(pts, EXTENT_M)
+    idx = np.arange(len(first), dtype=np.int64)
+    return _features(pts, first, idx, mom, cells, g0, *_grid_args()), first, inverse
+
+
+def representatives(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(first, inverse)``: (V,) int64 index of the first point of each occupied fine voxel
+    (:data:`REPRESENTATIVE_M`, frame L) and (N,) int64 voxel of each point, so that
     ``labels[first][inverse]`` spreads one label per voxel to its points."""
     pts = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
     pts = np.where(np.isfinite(pts), pts, 0.0).astype(np.float32)
-    return _representatives(pts, float(size), EXTENT_M)
+    if len(pts) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    pts = np.column_stack([pts, np.zeros(len(pts), np.float32)])
+    first, inverse, _, _, _ = _fine_voxels(pts, EXTENT_M)
+    return first, inverse
 
 
-@nb.njit(cache=True)
-def _representatives(pts, size, extent):  # pragma: no cover - numba
-    n = len(pts)
-    slot, tsize = _voxel_slots(pts, size, extent)
-    voxel_of_slot = np.full(tsize, -1, dtype=np.int64)
-    first = np.empty(n, dtype=np.int64)
-    inverse = np.empty(n, dtype=np.int64)
-    v = 0
-    for k in range(n):
-        s = slot[k]
-        if voxel_of_slot[s] < 0:
-            voxel_of_slot[s] = v
-            first[v] = k
-            v += 1
-        inverse[k] = voxel_of_slot[s]
-    return first[:v].copy(), inverse
+def _grid_args() -> tuple[float, int, float, np.ndarray, float]:
+    return GROUND_CELL_M, GROUND_WINDOW, COLUMN_CELL_M, np.array(_LEVELS, dtype=np.int64), EXTENT_M
 
 
 def _checked(points: np.ndarray) -> np.ndarray:
@@ -131,19 +148,36 @@ def _checked(points: np.ndarray) -> np.ndarray:
         log.warning("scan has no remission column: segmenting from geometry alone (remission 0)")
         pts = np.column_stack([pts, np.zeros(len(pts))])
     pts = np.ascontiguousarray(pts, dtype=np.float32)
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
+    if len(pts) == 0:
+        return pts
+    n_bad, z_spread, rem_lo, rem_hi = _stats(pts)
+    if n_bad:
         pts = pts.copy()
-        pts[bad] = 0.0
+        pts[~np.isfinite(pts).all(axis=1)] = 0.0
+        n_bad, z_spread, rem_lo, rem_hi = _stats(pts)
     if len(pts) < MIN_POINTS:
         log.warning("scan has %d points (a LiDAR sweep has ~10^5): its labels will be poor", len(pts))
-    elif np.ptp(pts[:, 2]) < 0.05:
-        log.warning(
-            "scan is flat (z spread %.3f m): not a LiDAR sweep, labelled as ground", np.ptp(pts[:, 2])
-        )
-    if len(pts) and pts.shape[1] == 4 and np.ptp(pts[:, 3]) == 0.0 and np.any(pts[:, 3] != 0.0):
+    elif z_spread < 0.05:
+        log.warning("scan is flat (z spread %.3f m): not a LiDAR sweep, labelled as ground", z_spread)
+    if rem_lo == rem_hi and rem_lo != 0.0:
         log.warning("scan has a constant remission: the model's remission features carry nothing")
     return pts
+
+
+@nb.njit(cache=True)
+def _stats(pts):  # pragma: no cover - numba
+    """(rows with a non-finite value, z spread, lowest and highest remission) of (N, 4) points,
+    in one pass (the numpy equivalents cost a few milliseconds per scan)."""
+    bad = 0
+    zlo, zhi, rlo, rhi = np.inf, -np.inf, np.inf, -np.inf
+    for k in range(len(pts)):
+        x, y, z, r = pts[k, 0], pts[k, 1], pts[k, 2], pts[k, 3]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z) and np.isfinite(r)):
+            bad += 1
+            continue
+        zlo, zhi = min(zlo, z), max(zhi, z)
+        rlo, rhi = min(rlo, r), max(rhi, r)
+    return bad, zhi - zlo, rlo, rhi
 
 
 @nb.njit(cache=True)
@@ -220,16 +254,6 @@ def _fill(ground, default):  # pragma: no cover - numba
 
 
 @nb.njit(cache=True)
-def _eig_shape(c):  # pragma: no cover - numba
-    """(linearity, planarity, scatter, verticality, principal |z|) of a 3 x 3 covariance."""
-    w, v = np.linalg.eigh(c)
-    l3 = max(w[0], 0.0)
-    l2 = max(w[1], 0.0)
-    l1 = max(w[2], 1e-12)
-    return (l1 - l2) / l1, (l2 - l3) / l1, l3 / l1, 1.0 - abs(v[2, 0]), abs(v[2, 2])
-
-
-@nb.njit(cache=True)
 def _hash_slots(keys, size):  # pragma: no cover - numba
     """Slot of every key in an open-addressing table of ``size`` (a power of two)."""
     table = np.full(size, -1, dtype=np.int64)
@@ -246,9 +270,32 @@ def _hash_slots(keys, size):  # pragma: no cover - numba
 
 
 @nb.njit(cache=True)
-def _voxel_slots(pts, size, extent):  # pragma: no cover - numba
-    """(N,) slot of each point's voxel of edge ``size`` in a hash table, and the table's size."""
+def _dense_ids(keys):  # pragma: no cover - numba
+    """(M,) int64 dense id (0..V-1, in order of first appearance) of each of (M,) int64 keys, and V."""
+    m = len(keys)
+    tsize = 1
+    while tsize < 2 * m + 2:
+        tsize *= 2
+    slot = _hash_slots(keys, tsize)
+    id_of_slot = np.full(tsize, -1, dtype=np.int64)
+    ids = np.empty(m, dtype=np.int64)
+    v = 0
+    for k in range(m):
+        s = slot[k]
+        if id_of_slot[s] < 0:
+            id_of_slot[s] = v
+            v += 1
+        ids[k] = id_of_slot[s]
+    return ids, v
+
+
+@nb.njit(cache=True)
+def _fine_voxels(pts, extent):  # pragma: no cover - numba
+    """The fine voxels (edge :data:`REPRESENTATIVE_M`) of (N, 4) points: (V,) first point of each,
+    (N,) voxel of each point, (V, 11) float64 moments (count; sums of x, y, z; of xx, xy, xz, yy,
+    yz, zz; of remission), (V, 3) int64 cell of each, and the cells per axis."""
     n = len(pts)
+    size = REPRESENTATIVE_M
     g = int(2 * extent / size + 0.5) + 1
     keys = np.empty(n, dtype=np.int64)
     for k in range(n):
@@ -256,22 +303,14 @@ def _voxel_slots(pts, size, extent):  # pragma: no cover - numba
         j = _cell(pts[k, 1], size, extent, g)
         m = _cell(pts[k, 2], size, extent, g)
         keys[k] = (i * g + j) * g + m
-    tsize = 1
-    while tsize < 2 * n + 2:
-        tsize *= 2
-    return _hash_slots(keys, tsize), tsize
-
-
-@nb.njit(cache=True)
-def _voxel_features(pts, size, extent, out, col):  # pragma: no cover - numba
-    """Fill out[:, col:col+6] with the voxel features of edge ``size``; returns the (N,) mean
-    remission of each point's voxel."""
-    n = len(pts)
-    slot, tsize = _voxel_slots(pts, size, extent)
-    mom = np.zeros((tsize, 11))
+    inverse, v = _dense_ids(keys)
+    first = np.full(v, -1, dtype=np.int64)
+    mom = np.zeros((v, 11))
     for k in range(n):
-        s = slot[k]
-        x, y, z = pts[k, 0], pts[k, 1], pts[k, 2]
+        s = inverse[k]
+        if first[s] < 0:
+            first[s] = k
+        x, y, z = float(pts[k, 0]), float(pts[k, 1]), float(pts[k, 2])
         mom[s, 0] += 1.0
         mom[s, 1] += x
         mom[s, 2] += y
@@ -283,42 +322,100 @@ def _voxel_features(pts, size, extent, out, col):  # pragma: no cover - numba
         mom[s, 8] += y * z
         mom[s, 9] += z * z
         mom[s, 10] += pts[k, 3]
-    shape = np.full((tsize, 5), -1.0)
-    c = np.empty((3, 3))
-    for s in range(tsize):
-        cnt = mom[s, 0]
-        if cnt < 3:
-            continue
-        mx, my, mz = mom[s, 1] / cnt, mom[s, 2] / cnt, mom[s, 3] / cnt
-        c[0, 0] = mom[s, 4] / cnt - mx * mx
-        c[0, 1] = mom[s, 5] / cnt - mx * my
-        c[0, 2] = mom[s, 6] / cnt - mx * mz
-        c[1, 1] = mom[s, 7] / cnt - my * my
-        c[1, 2] = mom[s, 8] / cnt - my * mz
-        c[2, 2] = mom[s, 9] / cnt - mz * mz
-        c[1, 0] = c[0, 1]
-        c[2, 0] = c[0, 2]
-        c[2, 1] = c[1, 2]
-        a, b, d, e, f = _eig_shape(c)
-        shape[s, 0] = a
-        shape[s, 1] = b
-        shape[s, 2] = d
-        shape[s, 3] = e
-        shape[s, 4] = f
-    rem = np.empty(n, dtype=np.float32)
-    for k in range(n):
-        s = slot[k]
-        out[k, col] = np.log1p(mom[s, 0])
-        for q in range(5):
-            out[k, col + 1 + q] = shape[s, q]
-        rem[k] = mom[s, 10] / mom[s, 0]
-    return rem
+    cells = np.empty((v, 3), dtype=np.int64)
+    for s in range(v):
+        key = keys[first[s]]
+        cells[s, 2] = key % g
+        cells[s, 1] = (key // g) % g
+        cells[s, 0] = key // (g * g)
+    return first, inverse, mom, cells, g
 
 
 @nb.njit(cache=True)
-def _features(pts, gcell, window, ccell, voxels, extent):  # pragma: no cover - numba
+def _eigen_z(c00, c01, c02, c11, c12, c22, lam):  # pragma: no cover - numba
+    """|z| of the unit eigenvector of eigenvalue ``lam`` of a symmetric 3 x 3 matrix: the longest
+    cross product of two rows of C - lam I (1 where every product vanishes: a repeated eigenvalue,
+    whose direction is arbitrary)."""
+    best = 0.0
+    z = 1.0
+    for pair in range(3):
+        if pair == 0:
+            u0, u1, u2, w0, w1, w2 = c00 - lam, c01, c02, c01, c11 - lam, c12
+        elif pair == 1:
+            u0, u1, u2, w0, w1, w2 = c00 - lam, c01, c02, c02, c12, c22 - lam
+        else:
+            u0, u1, u2, w0, w1, w2 = c01, c11 - lam, c12, c02, c12, c22 - lam
+        x = u1 * w2 - u2 * w1
+        y = u2 * w0 - u0 * w2
+        zz = u0 * w1 - u1 * w0
+        norm2 = x * x + y * y + zz * zz
+        if norm2 > best:
+            best = norm2
+            z = abs(zz) / np.sqrt(norm2)
+    return z
+
+
+@nb.njit(cache=True)
+def _shape(c00, c01, c02, c11, c12, c22):  # pragma: no cover - numba
+    """(linearity, planarity, scatter, verticality, principal |z|) of a 3 x 3 covariance, from its
+    eigenvalues in closed form (trigonometric solution of the characteristic cubic) and the
+    eigenvectors of the smallest (the normal) and largest (the principal direction)."""
+    q = (c00 + c11 + c22) / 3.0
+    off = c01 * c01 + c02 * c02 + c12 * c12
+    p2 = (c00 - q) ** 2 + (c11 - q) ** 2 + (c22 - q) ** 2 + 2.0 * off
+    if p2 <= 1e-24 * max(q * q, 1e-30):  # isotropic (or every point the same): any direction
+        return 0.0, 0.0, (1.0 if q > 1e-12 else 0.0), 1.0, 1.0
+    p = np.sqrt(p2 / 6.0)
+    b00, b11, b22 = (c00 - q) / p, (c11 - q) / p, (c22 - q) / p
+    b01, b02, b12 = c01 / p, c02 / p, c12 / p
+    det = b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02)
+    phi = np.arccos(min(max(0.5 * det, -1.0), 1.0)) / 3.0
+    e1 = q + 2.0 * p * np.cos(phi)
+    e3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    e2 = 3.0 * q - e1 - e3
+    normal_z = _eigen_z(c00, c01, c02, c11, c12, c22, e3)
+    principal_z = _eigen_z(c00, c01, c02, c11, c12, c22, e1)
+    l1, l2, l3 = max(e1, 1e-12), max(e2, 0.0), max(e3, 0.0)
+    return (l1 - l2) / l1, (l2 - l3) / l1, l3 / l1, 1.0 - normal_z, principal_z
+
+
+@nb.njit(cache=True)
+def _shape_voxels(fine_mom, fine_cells, g, f):  # pragma: no cover - numba
+    """Voxels of ``f`` fine voxels per edge: (V0,) voxel of each fine voxel, (W, 6) float32 [log
+    point count, the five :func:`_shape` values; -1 under 3 points] and (W,) mean remission."""
+    v0 = len(fine_mom)
+    keys = np.empty(v0, dtype=np.int64)
+    for s in range(v0):
+        keys[s] = ((fine_cells[s, 0] // f) * g + fine_cells[s, 1] // f) * g + fine_cells[s, 2] // f
+    ids, w = _dense_ids(keys)
+    mom = np.zeros((w, 11))
+    for s in range(v0):
+        for q in range(11):
+            mom[ids[s], q] += fine_mom[s, q]
+    feat = np.full((w, 6), -1.0, dtype=np.float32)
+    rem = np.empty(w, dtype=np.float32)
+    for s in range(w):
+        cnt = mom[s, 0]
+        feat[s, 0] = np.log1p(cnt)
+        rem[s] = mom[s, 10] / cnt
+        if cnt < 3:
+            continue
+        mx, my, mz = mom[s, 1] / cnt, mom[s, 2] / cnt, mom[s, 3] / cnt
+        shape = _shape(
+            mom[s, 4] / cnt - mx * mx, mom[s, 5] / cnt - mx * my, mom[s, 6] / cnt - mx * mz,
+            mom[s, 7] / cnt - my * my, mom[s, 8] / cnt - my * mz, mom[s, 9] / cnt - mz * mz,
+        )  # fmt: skip
+        for q in range(5):
+            feat[s, 1 + q] = shape[q]
+    return ids, feat, rem
+
+
+@nb.njit(cache=True)
+def _features(
+    pts, rows, fine_of_row, fine_mom, fine_cells, g0, gcell, window, ccell, levels, extent
+):  # pragma: no cover - numba
     n = len(pts)
-    out = np.zeros((n, _POINT_COLUMNS + 6 * len(voxels)), dtype=np.float32)
+    out = np.zeros((len(rows), _POINT_COLUMNS + 6 * len(levels)), dtype=np.float32)
     ground, count = _ground(pts, gcell, window, extent)
     g = ground.shape[0]
     i0 = _cell(0.0, gcell, extent, g)
@@ -326,68 +423,60 @@ def _features(pts, gcell, window, ccell, voxels, extent):  # pragma: no cover - 
     default = -SENSOR_HEIGHT_M if np.isnan(under) else under
     ground = _fill(ground, default)
     under = ground[i0, i0]
-    # The largest step to a 4-neighbour: curbs, terraces.
-    step = np.zeros((g, g), dtype=np.float32)
-    for i in range(1, g - 1):
-        for j in range(1, g - 1):
-            c = ground[i, j]
-            step[i, j] = max(
-                abs(c - ground[i - 1, j]), abs(c - ground[i + 1, j]),
-                abs(c - ground[i, j - 1]), abs(c - ground[i, j + 1]),
-            )  # fmt: skip
-    h = np.empty(n, dtype=np.float32)
-    gi = np.empty(n, dtype=np.int64)
-    gj = np.empty(n, dtype=np.int64)
-    for k in range(n):
-        i = _cell(pts[k, 0], gcell, extent, g)
-        j = _cell(pts[k, 1], gcell, extent, g)
-        gi[k] = i
-        gj[k] = j
-        h[k] = pts[k, 2] - ground[i, j]
-    # Highest point above ground per ground cell, then over 3 x 3 cells.
+    # Highest point above ground per ground cell; lowest and highest z, lowest height above
+    # ground per column.
     cmax = np.full((g, g), -10.0, dtype=np.float32)
-    for k in range(n):
-        if h[k] > cmax[gi[k], gj[k]]:
-            cmax[gi[k], gj[k]] = h[k]
-    # Columns.
     cg = int(2 * extent / ccell + 0.5)
     zmin = np.full((cg, cg), np.inf, dtype=np.float32)
     zmax = np.full((cg, cg), -np.inf, dtype=np.float32)
     hmin = np.full((cg, cg), np.inf, dtype=np.float32)
-    ci = np.empty(n, dtype=np.int64)
-    cj = np.empty(n, dtype=np.int64)
     for k in range(n):
-        i = _cell(pts[k, 0], ccell, extent, cg)
-        j = _cell(pts[k, 1], ccell, extent, cg)
-        ci[k] = i
-        cj[k] = j
-        zmin[i, j] = min(zmin[i, j], pts[k, 2])
-        zmax[i, j] = max(zmax[i, j], pts[k, 2])
-        hmin[i, j] = min(hmin[i, j], h[k])
-    for k in range(n):
+        i = _cell(pts[k, 0], gcell, extent, g)
+        j = _cell(pts[k, 1], gcell, extent, g)
+        h = pts[k, 2] - ground[i, j]
+        cmax[i, j] = max(cmax[i, j], h)
+        a = _cell(pts[k, 0], ccell, extent, cg)
+        b = _cell(pts[k, 1], ccell, extent, cg)
+        zmin[a, b] = min(zmin[a, b], pts[k, 2])
+        zmax[a, b] = max(zmax[a, b], pts[k, 2])
+        hmin[a, b] = min(hmin[a, b], h)
+    for r in range(len(rows)):
+        k = rows[r]
         x, y, z = pts[k, 0], pts[k, 1], pts[k, 2]
-        r = np.sqrt(x * x + y * y)
-        i, j = gi[k], gj[k]
-        out[k, 0] = z
-        out[k, 1] = r
-        out[k, 2] = pts[k, 3]
-        out[k, 4] = h[k]
-        out[k, 5] = ground[i, j] - under
-        out[k, 6] = step[i, j]
-        out[k, 7] = np.log1p(count[i, j])
-        a, b = ci[k], cj[k]
-        out[k, 8] = zmax[a, b] - zmin[a, b]
-        out[k, 9] = zmax[a, b] - ground[i, j]
-        out[k, 10] = hmin[a, b]
-        out[k, 11] = h[k] - hmin[a, b]
+        i = _cell(x, gcell, extent, g)
+        j = _cell(y, gcell, extent, g)
+        c = ground[i, j]
+        h = z - c
+        out[r, 0] = z
+        out[r, 1] = np.sqrt(x * x + y * y)
+        out[r, 2] = pts[k, 3]
+        out[r, 4] = h
+        out[r, 5] = c - under
+        # The largest step to a 4-neighbour: curbs, terraces (0 on the border cells).
+        if 0 < i < g - 1 and 0 < j < g - 1:
+            out[r, 6] = max(
+                abs(c - ground[i - 1, j]), abs(c - ground[i + 1, j]),
+                abs(c - ground[i, j - 1]), abs(c - ground[i, j + 1]),
+            )  # fmt: skip
+        out[r, 7] = np.log1p(count[i, j])
+        a = _cell(x, ccell, extent, cg)
+        b = _cell(y, ccell, extent, cg)
+        out[r, 8] = zmax[a, b] - zmin[a, b]
+        out[r, 9] = zmax[a, b] - c
+        out[r, 10] = hmin[a, b]
+        out[r, 11] = h - hmin[a, b]
         m = -10.0
         for p in range(max(i - 1, 0), min(i + 2, g)):
             for q in range(max(j - 1, 0), min(j + 2, g)):
                 m = max(m, cmax[p, q])
-        out[k, 12] = m
-    rem = _voxel_features(pts, voxels[0], extent, out, _POINT_COLUMNS)
-    for k in range(n):
-        out[k, 3] = rem[k]
-    for v in range(1, len(voxels)):
-        _voxel_features(pts, voxels[v], extent, out, _POINT_COLUMNS + 6 * v)
+        out[r, 12] = m
+    for v in range(len(levels)):
+        ids, feat, rem = _shape_voxels(fine_mom, fine_cells, g0, levels[v])
+        col = _POINT_COLUMNS + 6 * v
+        for r in range(len(rows)):
+            s = ids[fine_of_row[r]]
+            for q in range(6):
+                out[r, col + q] = feat[s, q]
+            if v == 0:
+                out[r, 3] = rem[s]
     return out

@@ -1,17 +1,24 @@
-"""The per-point classifier: gradient-boosted trees stored as plain arrays, evaluated by numba.
+"""The per-point classifier, stored as plain arrays: boosted trees (shipped) or a small network.
 
-The model is trained with scikit-learn's :class:`~sklearn.ensemble.HistGradientBoostingClassifier`
-(:mod:`interkey.segment.train`), and its trees are exported (:func:`export_sklearn`) to one
-``.npz`` file of flat node arrays beside a ``.json`` manifest (format version, feature names,
-class ids, the file's SHA-256, provenance). Inference (:meth:`TreeModel.predict`) needs neither
-scikit-learn nor pickles: one numba loop over points and trees, exactly the library's decision
-(a node sends ``x <= threshold`` left; the thresholds are stored as the largest float32 not above
-the library's float64 threshold, so float32 features split exactly as they do there).
+Two kinds of model share one file layout (``.npz`` of arrays beside a ``.json`` manifest: format
+version, kind, feature names, class ids, the file's SHA-256, provenance) and one interface
+(:class:`Segmenter`); inference needs neither scikit-learn nor pickles:
+
+* :class:`TreeModel` (kind ``"trees"``, shipped) -- scikit-learn's
+  :class:`~sklearn.ensemble.HistGradientBoostingClassifier` exported (:func:`export_sklearn`) to
+  flat node arrays, evaluated by one numba loop over points and trees, exactly the library's
+  decision (a node sends ``x <= threshold`` left; the thresholds are stored as the largest float32
+  not above the library's float64 threshold, so float32 features split exactly as they do there).
+* :class:`NetModel` (kind ``"mlp"``) -- a ReLU network over the features mapped to their
+  quantiles (a table per feature), float32 matrix products in numpy, distilled from the trees
+  (:mod:`interkey.segment.train`): a scan in about 37 ms instead of about 390 ms, 2-3 points of
+  held-out IoU below the trees on road, sidewalk and vegetation (``docs/studies/segmenter.md``).
 
 The model shipped in the package (:func:`shipped_model`) lives in ``interkey/segment/data/``
 with its own licence notice: it is derived from KITTI scans and SemanticKITTI labels (CC BY-NC-SA
-4.0), unlike the MIT code. A file that is missing, truncated, of another format version or whose
-checksum does not match is refused with one :class:`~interkey.errors.InputFileError` naming it.
+4.0), unlike the MIT code. A file that is missing, truncated, of another format version or kind,
+or whose checksum does not match is refused with one :class:`~interkey.errors.InputFileError`
+naming it.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import hashlib
 import json
 import logging
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -30,12 +38,15 @@ import numba as nb
 import numpy as np
 
 from ..errors import InputFileError
-from .features import FEATURE_NAMES, representatives, scan_features
+from .features import FEATURE_NAMES, representative_features
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
-"""Version of the model files' layout; a file of another version is refused."""
+FORMAT_VERSION = 2
+"""Version of the model files' layout (2: the manifest names the kind); another is refused."""
+
+KINDS = ("mlp", "trees")
+"""The kinds of model a file may hold (the manifest's ``kind``)."""
 
 MODEL_NAME = "segmenter"
 """Stem of the shipped model's files (``segmenter.npz``, ``segmenter.json``)."""
@@ -44,44 +55,26 @@ _ARRAYS = ("feature", "threshold", "left", "right", "value", "missing_left", "tr
            "tree_class", "baseline")  # fmt: skip
 
 
-@dataclass(frozen=True)
-class TreeModel:
-    """Boosted trees of a C-class model over F features, as flat arrays (T trees, K nodes).
+class Segmenter:
+    """What both kinds of model do: (N, F) float32 features (:data:`FEATURE_NAMES`) to (N, C)
+    raw class scores, and from there labels of a scan. ``class_ids`` -- (C,) uint32 SemanticKITTI
+    raw id of each class; ``meta`` -- the manifest (provenance, feature names, ...)."""
 
-    * ``feature`` -- (K,) int16 feature index of each node, -1 at a leaf.
-    * ``threshold`` -- (K,) float32: ``x <= threshold`` goes ``left``, else ``right``.
-    * ``left``, ``right`` -- (K,) int32 absolute node indices of the children.
-    * ``value`` -- (K,) float32 raw score a leaf adds to its tree's class.
-    * ``missing_left`` -- (K,) bool: a NaN feature goes left.
-    * ``tree_offset`` -- (T,) int32 root node of each tree; ``tree_class`` -- (T,) int16 its class.
-    * ``baseline`` -- (C,) float32 initial raw score of each class.
-    * ``class_ids`` -- (C,) uint32 SemanticKITTI raw id of each class.
-    * ``meta`` -- the manifest (provenance, feature names, ...).
-    """
-
-    feature: np.ndarray
-    threshold: np.ndarray
-    left: np.ndarray
-    right: np.ndarray
-    value: np.ndarray
-    missing_left: np.ndarray
-    tree_offset: np.ndarray
-    tree_class: np.ndarray
-    baseline: np.ndarray
+    kind: str = ""
     class_ids: np.ndarray
     meta: dict[str, Any]
 
-    @property
-    def n_trees(self) -> int:
-        return len(self.tree_offset)
-
-    def _nodes(self) -> tuple[np.ndarray, ...]:
-        return (self.feature, self.threshold, self.left, self.right, self.value, self.missing_left,
-                self.tree_offset, self.tree_class, self.baseline)  # fmt: skip
-
     def scores(self, X: np.ndarray) -> np.ndarray:
         """(N, C) float32 raw scores (log-odds before the softmax) of (N, F) features."""
-        return _scores(np.ascontiguousarray(X, dtype=np.float32), *self._nodes())
+        raise NotImplementedError
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays of the model file, by name."""
+        raise NotImplementedError
+
+    def summary(self) -> dict[str, Any]:
+        """Size figures for the manifest."""
+        raise NotImplementedError
 
     def predict_index(self, X: np.ndarray) -> np.ndarray:
         """(N,) int16 class index (best raw score) of (N, F) features."""
@@ -99,11 +92,121 @@ class TreeModel:
         return self.class_ids[self.scan_class_index(points)]
 
     def scan_class_index(self, points: np.ndarray) -> np.ndarray:
-        """(N,) int16 class index of each point of a scan: one prediction per 0.2 m voxel
-        (:func:`~interkey.segment.features.representatives`), spread to the voxel's points."""
-        X = scan_features(points)
-        first, inverse = representatives(points)
-        return self.predict_index(X[first])[inverse]
+        """(N,) int16 class index of each point of a scan: one prediction per 0.25 m voxel
+        (:func:`~interkey.segment.features.representative_features`), spread to its points."""
+        X, _, inverse = representative_features(points)
+        return self.predict_index(X)[inverse]
+
+
+@dataclass(frozen=True)
+class NetModel(Segmenter):
+    """A ReLU network of C outputs over F features. Each feature first goes through its own
+    increasing map, a table of L values on a regular grid (about its quantile in the training
+    data, spread over [-1.7, 1.7], linearly interpolated, constant beyond the ends: heavy tails
+    and outliers do not reach the network); then ``h = relu(h @ W + b)`` for every layer but the
+    last, which gives the raw scores.
+
+    * ``lo`` -- (F,) float32 feature value at the first grid point; ``inv_step`` -- (F,) float32
+      grid points per unit of the feature (0: a constant feature).
+    * ``table`` -- (F, L) float32 mapped value at each grid point.
+    * ``weights`` -- L' (D_in, D_out) float32 matrices, ``biases`` -- L' (D_out,) float32 (the
+      training's standardisation of the mapped features is folded into the first layer).
+    """
+
+    lo: np.ndarray
+    inv_step: np.ndarray
+    table: np.ndarray
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    class_ids: np.ndarray
+    meta: dict[str, Any]
+    kind: str = "mlp"
+
+    def inputs(self, X: np.ndarray) -> np.ndarray:
+        """(N, F) float32 mapped features of (N, F) features."""
+        return map_features(np.ascontiguousarray(X, dtype=np.float32), self.lo, self.inv_step, self.table)
+
+    def scores(self, X: np.ndarray) -> np.ndarray:
+        h = self.inputs(X)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ w
+            h += b
+            if i < last:
+                np.maximum(h, 0.0, out=h)
+        return h
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {"lo": self.lo, "inv_step": self.inv_step, "table": self.table, "class_ids": self.class_ids}
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            out |= {f"w{i}": w, f"b{i}": b}
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        n = sum(w.size + b.size for w, b in zip(self.weights, self.biases, strict=True))
+        return {"layers": [int(w.shape[1]) for w in self.weights], "parameters": int(n + self.table.size)}
+
+
+@nb.njit(cache=True)
+def map_features(X, lo, inv_step, table):  # pragma: no cover - numba
+    """(N, F) float32 features X mapped through the tables of :class:`NetModel`."""
+    n, f = X.shape
+    size = table.shape[1]
+    out = np.empty((n, f), dtype=np.float32)
+    for i in range(n):
+        for j in range(f):
+            t = (X[i, j] - lo[j]) * inv_step[j]
+            if not t > 0.0:  # below the grid, or NaN
+                out[i, j] = table[j, 0]
+            elif t >= size - 1:
+                out[i, j] = table[j, size - 1]
+            else:
+                k = int(t)
+                out[i, j] = table[j, k] + (t - k) * (table[j, k + 1] - table[j, k])
+    return out
+
+
+@dataclass(frozen=True)
+class TreeModel(Segmenter):
+    """Boosted trees of a C-class model over F features, as flat arrays (T trees, K nodes).
+
+    * ``feature`` -- (K,) int16 feature index of each node, -1 at a leaf.
+    * ``threshold`` -- (K,) float32: ``x <= threshold`` goes ``left``, else ``right``.
+    * ``left``, ``right`` -- (K,) int32 absolute node indices of the children.
+    * ``value`` -- (K,) float32 raw score a leaf adds to its tree's class.
+    * ``missing_left`` -- (K,) bool: a NaN feature goes left.
+    * ``tree_offset`` -- (T,) int32 root node of each tree; ``tree_class`` -- (T,) int16 its class.
+    * ``baseline`` -- (C,) float32 initial raw score of each class.
+    """
+
+    feature: np.ndarray
+    threshold: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    value: np.ndarray
+    missing_left: np.ndarray
+    tree_offset: np.ndarray
+    tree_class: np.ndarray
+    baseline: np.ndarray
+    class_ids: np.ndarray
+    meta: dict[str, Any]
+    kind: str = "trees"
+
+    @property
+    def n_trees(self) -> int:
+        return len(self.tree_offset)
+
+    def _nodes(self) -> tuple[np.ndarray, ...]:
+        return tuple(getattr(self, k) for k in _ARRAYS)
+
+    def scores(self, X: np.ndarray) -> np.ndarray:
+        return _scores(np.ascontiguousarray(X, dtype=np.float32), *self._nodes())
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in _ARRAYS} | {"class_ids": self.class_ids}
+
+    def summary(self) -> dict[str, Any]:
+        return {"trees": self.n_trees, "nodes": len(self.feature)}
 
 
 @nb.njit(cache=True, inline="always")
@@ -204,30 +307,30 @@ def sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def save_model(model: TreeModel, npz: Path) -> None:
-    """Write ``npz`` and its manifest (with the SHA-256 of ``npz``), each atomically."""
+def save_model(model: Segmenter, npz: Path) -> None:
+    """Write ``npz`` and its manifest (with the kind and the SHA-256 of ``npz``), each atomically."""
     import io
 
     from ..fileio import atomic_write_bytes, atomic_write_text
 
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: getattr(model, k) for k in _ARRAYS}, class_ids=model.class_ids)
+    np.savez_compressed(buf, **model.arrays())
     atomic_write_bytes(npz, buf.getvalue())
     meta = dict(model.meta)
     meta |= {
         "format_version": FORMAT_VERSION,
+        "kind": model.kind,
         "features": list(FEATURE_NAMES),
         "class_ids": [int(c) for c in model.class_ids],
-        "trees": model.n_trees,
-        "nodes": len(model.feature),
+        **model.summary(),
         "sha256": sha256(npz),
     }
     atomic_write_text(manifest_path(npz), json.dumps(meta, indent=1) + "\n")
 
 
-def load_model(npz: str | Path) -> TreeModel:
+def load_model(npz: str | Path) -> Segmenter:
     """The model of ``npz`` and its manifest; :class:`InputFileError` naming the file when either
-    is missing, unreadable, of another format version or feature set, or fails its checksum."""
+    is missing, unreadable, of another format version, kind or feature set, or fails its checksum."""
     npz = Path(npz)
     man = manifest_path(npz)
     if not npz.is_file():
@@ -246,6 +349,11 @@ def load_model(npz: str | Path) -> TreeModel:
             man,
             f"segmentation model of format version {version!r}; this interkey reads version {FORMAT_VERSION}",
         )
+    kind = meta.get("kind")
+    if kind not in KINDS:
+        raise InputFileError(
+            man, f"segmentation model of kind {kind!r}; this interkey reads {', '.join(KINDS)}"
+        )
     if meta.get("features") != list(FEATURE_NAMES):
         raise InputFileError(man, "segmentation model made for other features than this interkey computes")
     digest = sha256(npz)
@@ -253,15 +361,102 @@ def load_model(npz: str | Path) -> TreeModel:
         raise InputFileError(npz, "segmentation model does not match its checksum (truncated or altered)")
     try:
         with np.load(npz, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in (*_ARRAYS, "class_ids")}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise InputFileError(npz, f"not a readable segmentation model ({exc})") from exc
-    _check_arrays(npz, arrays)
-    return TreeModel(**arrays, meta=meta)
+    if kind == "trees":
+        _check_arrays(npz, arrays)
+        return TreeModel(**{k: arrays[k] for k in (*_ARRAYS, "class_ids")}, meta=meta)
+    return _net_from_arrays(npz, arrays, meta)
+
+
+def _net_from_arrays(npz: Path, a: dict[str, np.ndarray], meta: dict[str, Any]) -> NetModel:
+    """A :class:`NetModel` of the arrays of a file, refusing shapes that do not chain."""
+    n_layers = sum(1 for k in a if k.startswith("w"))
+    try:
+        weights = tuple(np.ascontiguousarray(a[f"w{i}"], dtype=np.float32) for i in range(n_layers))
+        biases = tuple(np.ascontiguousarray(a[f"b{i}"], dtype=np.float32) for i in range(n_layers))
+        lo, inv_step, table, ids = a["lo"], a["inv_step"], a["table"], a["class_ids"]
+    except KeyError as exc:
+        raise InputFileError(npz, f"segmentation model lacks the array {exc}") from exc
+    f = len(FEATURE_NAMES)
+    dims = [f] + [w.shape[1] if w.ndim == 2 else -1 for w in weights]
+    ok = (
+        n_layers >= 1
+        and lo.shape == (f,) and inv_step.shape == (f,)
+        and table.ndim == 2 and table.shape[0] == f and table.shape[1] >= 2
+        and all(w.ndim == 2 and w.shape[0] == dims[i] for i, w in enumerate(weights))
+        and all(b.shape == (w.shape[1],) for w, b in zip(weights, biases, strict=True))
+        and ids.shape == (dims[-1],)
+    )  # fmt: skip
+    if not ok:
+        raise InputFileError(npz, "segmentation model arrays are inconsistent (corrupt file)")
+    return NetModel(
+        lo=np.ascontiguousarray(lo, dtype=np.float32),
+        inv_step=np.ascontiguousarray(inv_step, dtype=np.float32),
+        table=np.ascontiguousarray(table, dtype=np.float32),
+        weights=weights,
+        biases=biases,
+        class_ids=np.ascontiguousarray(ids, dtype=np.uint32),
+        meta=meta,
+    )
+
+
+def feature_tables(
+    X: np.ndarray, *, knots: int = 64, size: int = 1024, span: float = 1.7
+) -> tuple[np.ndarray, ...]:
+    """``(lo, inv_step, table)`` of :class:`NetModel` for (M, F) training features: each feature's
+    ``knots`` quantiles mapped to ``knots`` evenly spaced values in [-span, span] (tied quantiles,
+    a point mass such as the -1 of a voxel under 3 points, take their mean), sampled at ``size``
+    grid points from its lowest to its highest value."""
+    q = np.quantile(np.asarray(X, dtype=np.float64), np.linspace(0.0, 1.0, knots), axis=0)  # (knots, F)
+    ranks = np.linspace(-span, span, knots)
+    f = q.shape[1]
+    table = np.zeros((f, size), dtype=np.float64)
+    inv_step = np.zeros(f, dtype=np.float64)
+    for j in range(f):
+        xp, which = np.unique(q[:, j], return_inverse=True)
+        if len(xp) < 2:
+            continue  # a constant feature: mapped to 0
+        fp = np.bincount(which, weights=ranks) / np.bincount(which)
+        table[j] = np.interp(np.linspace(xp[0], xp[-1], size), xp, fp)
+        inv_step[j] = (size - 1) / (xp[-1] - xp[0])
+    return q[0].astype(np.float32), inv_step.astype(np.float32), table.astype(np.float32)
+
+
+def net_model(
+    weights: Sequence[np.ndarray],
+    biases: Sequence[np.ndarray],
+    *,
+    tables: tuple[np.ndarray, ...],
+    mean: np.ndarray,
+    scale: np.ndarray,
+    class_ids: np.ndarray,
+    meta: dict[str, Any],
+) -> NetModel:
+    """A :class:`NetModel` of a network trained on ``(mapped(x) - mean) / scale`` ((F,) each;
+    ``tables`` of :func:`feature_tables`): the standardisation is folded into the first layer."""
+    w0 = np.asarray(weights[0], dtype=np.float64) / np.asarray(scale, dtype=np.float64)[:, None]
+    b0 = np.asarray(biases[0], dtype=np.float64) - np.asarray(mean, dtype=np.float64) @ w0
+    ws = [w0, *(np.asarray(w, dtype=np.float64) for w in weights[1:])]
+    bs = [b0, *(np.asarray(b, dtype=np.float64) for b in biases[1:])]
+    lo, inv_step, table = tables
+    return NetModel(
+        lo=lo,
+        inv_step=inv_step,
+        table=table,
+        weights=tuple(np.ascontiguousarray(w, dtype=np.float32) for w in ws),
+        biases=tuple(np.ascontiguousarray(b, dtype=np.float32) for b in bs),
+        class_ids=np.asarray(class_ids, dtype=np.uint32),
+        meta=dict(meta),
+    )
 
 
 def _check_arrays(npz: Path, a: dict[str, np.ndarray]) -> None:
     """Refuse node arrays that would make the evaluator read out of bounds."""
+    lacking = [n for n in (*_ARRAYS, "class_ids") if n not in a]
+    if lacking:
+        raise InputFileError(npz, f"segmentation model lacks the arrays {', '.join(lacking)}")
     k = len(a["feature"])
     same = all(len(a[n]) == k for n in ("threshold", "left", "right", "value", "missing_left"))
     c = len(a["baseline"])
@@ -291,11 +486,11 @@ def shipped_model_path() -> Path:
 
 
 @cache
-def cached_model(path: str) -> TreeModel:
+def cached_model(path: str) -> Segmenter:
     """:func:`load_model`, once per path and process."""
     return load_model(path)
 
 
-def shipped_model() -> TreeModel:
+def shipped_model() -> Segmenter:
     """The shipped model (loaded once); see :func:`shipped_model_path`."""
     return cached_model(str(shipped_model_path()))

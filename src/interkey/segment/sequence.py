@@ -22,7 +22,7 @@ from ..errors import InterkeyError, SequenceError
 from ..formats import kitti as kf
 from ..types import Scan, ScanSequence
 from .label_maps import LabelMap, load_label_map
-from .model import TreeModel, cached_model, shipped_model_path
+from .model import Segmenter, cached_model, shipped_model_path
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ MODEL_ENV = "INTERKEY_SEGMENTER_MODEL"
 a leave-one-sequence-out fold)."""
 
 
-def default_model() -> TreeModel:
+def default_model() -> Segmenter:
     """The model of ``--labels auto``: the file of :data:`MODEL_ENV` where set, else the shipped
     one; loaded once per process."""
     path = os.environ.get(MODEL_ENV) or str(shipped_model_path())
@@ -69,7 +69,7 @@ class RelabelledSequence:
         self,
         inner: ScanSequence,
         *,
-        model: TreeModel | Callable[[], TreeModel] | None = None,
+        model: Segmenter | Callable[[], Segmenter] | None = None,
         label_map: LabelMap | None = None,
     ) -> None:
         if (model is None) == (label_map is None):
@@ -81,7 +81,7 @@ class RelabelledSequence:
         self._labels: dict[int, np.ndarray] = {}
 
     @property
-    def model(self) -> TreeModel | None:
+    def model(self) -> Segmenter | None:
         """The segmentation model (loaded at first use), or None for a label map."""
         if callable(self._model):
             self._model = self._model()

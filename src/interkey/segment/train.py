@@ -3,9 +3,19 @@
 
 ``python -m interkey.segment.train`` (``make segmenter``) trains on the real labelled scans of
 ``../shared/data/real_kitti`` and writes the model shipped in the package; the leave-one-sequence-out
-evaluation (``benchmarks/segmenter_loso.py``) uses the same functions. Points are subsampled per
-scan with a probability that grows as the square root of the rarity of their class (poles and
-trunks are a few hundred points of a scan of 120 k), so that training takes minutes on 2 cores.
+evaluation (``benchmarks/segmenter_loso.py``) uses the same functions. Two kinds (``--kind``):
+
+* ``trees`` (shipped): scikit-learn's ``HistGradientBoostingClassifier`` (360 trees) on points
+  subsampled per scan with a probability that grows as the square root of the rarity of their
+  class (poles and trunks are a few hundred points of a scan of 120 k);
+* ``mlp``: a small ReLU network (scikit-learn's ``MLPRegressor``) distilled from those trees: fitted
+  to their raw class scores on their training points and on more points drawn at random from the
+  scans' fine voxels (what inference classifies). About 20x faster to evaluate than the trees
+  (10x per scan), and 2-3 points of leave-one-sequence-out IoU below them on road, sidewalk and
+  vegetation (``docs/studies/segmenter.md``); trained on the labels alone, the same network was
+  3-5 points worse still.
+
+A few minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -24,8 +34,18 @@ import numpy as np
 from ..errors import InterkeyError
 from ..formats import kitti as kf
 from .classes import CLASS_IDS, CLASS_NAMES, class_index
-from .features import scan_features
-from .model import TreeModel, export_sklearn, save_model, shipped_model_path
+from .features import FEATURE_NAMES, representative_features, scan_features
+from .model import (
+    NetModel,
+    Segmenter,
+    TreeModel,
+    export_sklearn,
+    feature_tables,
+    map_features,
+    net_model,
+    save_model,
+    shipped_model_path,
+)
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +66,22 @@ PARAMS: dict[str, Any] = {
 }
 """Hyper-parameters of the HistGradientBoostingClassifier (chosen on the LOSO folds' mean IoU of
 road, building, sidewalk and vegetation, and the inference time per scan)."""
+
+STUDENT: dict[str, Any] = {
+    "hidden": (64, 64),
+    "extra_per_scan": 5000,
+    "knots": 64,
+    "table_size": 1024,
+    "max_iter": 20,
+    "alpha": 1e-4,
+    "batch_size": 512,
+    "learning_rate_init": 1e-3,
+    "random_state": 0,
+}
+"""The student network: hidden layer widths, random fine-voxel points per scan added to the
+teacher's training points, the quantiles and grid points of the feature tables
+(:func:`~interkey.segment.model.feature_tables`; plain standardised features were 2.6 points of
+mean IoU worse), and ``MLPRegressor``'s settings (chosen like :data:`PARAMS`)."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +145,65 @@ def training_set(
     return np.concatenate(X), np.concatenate(y)
 
 
+def student_points(
+    scans: Sequence[LabelledScan], per_scan: int = STUDENT["extra_per_scan"], *, seed: int = 1
+) -> np.ndarray:
+    """(M, F) float32 features of ``per_scan`` fine-voxel representatives drawn uniformly from
+    each of ``scans`` (labels unused: the teacher scores them)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for s in scans:
+        points, _ = s.read()
+        X, _, _ = representative_features(points)
+        out.append(X[rng.choice(len(X), size=min(per_scan, len(X)), replace=False)])
+    return np.concatenate(out) if out else np.zeros((0, len(FEATURE_NAMES)), np.float32)
+
+
+def distil(
+    teacher: Segmenter,
+    X: np.ndarray,
+    student: dict[str, Any] | None = None,
+    meta: dict[str, Any] | None = None,
+) -> NetModel:
+    """A :class:`~interkey.segment.model.NetModel` fitted to the raw scores of ``teacher`` on
+    (M, F) features ``X`` (least squares on the scores, centred per point and scaled by their
+    spread: the softmax does not see a shift)."""
+    try:
+        from sklearn.neural_network import MLPRegressor
+    except ImportError as exc:
+        raise InterkeyError(
+            "training the segmenter needs scikit-learn: pip install 'interkey[segment]'"
+        ) from exc
+    p = STUDENT | (student or {})
+    target = teacher.scores(X).astype(np.float64)
+    target -= target.mean(axis=1, keepdims=True)
+    spread = float(target.std()) or 1.0
+    tables = feature_tables(X, knots=p["knots"], size=p["table_size"])
+    Z = map_features(np.ascontiguousarray(X, dtype=np.float32), *tables).astype(np.float64)
+    mean, scale = Z.mean(axis=0), Z.std(axis=0) + 1e-6
+    reg = MLPRegressor(
+        hidden_layer_sizes=tuple(p["hidden"]),
+        alpha=p["alpha"],
+        batch_size=p["batch_size"],
+        learning_rate_init=p["learning_rate_init"],
+        max_iter=p["max_iter"],
+        random_state=p["random_state"],
+    )
+    import warnings
+
+    with warnings.catch_warnings():  # a fixed number of epochs, not to convergence, by design
+        warnings.simplefilter("ignore")
+        reg.fit((Z - mean) / scale, target / spread)
+    return net_model(
+        reg.coefs_, reg.intercepts_, tables=tables, mean=mean, scale=scale,
+        class_ids=teacher.class_ids, meta=(meta or {}) | {"student": _jsonable(p)},
+    )  # fmt: skip
+
+
+def _jsonable(p: dict[str, Any]) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in p.items()}
+
+
 def fit(X: np.ndarray, y: np.ndarray, params: dict[str, Any] | None = None) -> Any:
     """A fitted HistGradientBoostingClassifier of features ``X`` and class indices ``y``."""
     try:
@@ -126,9 +221,12 @@ def train(
     *,
     points_per_scan: int = POINTS_PER_SCAN,
     params: dict[str, Any] | None = None,
+    student: dict[str, Any] | None = None,
+    kind: str = "trees",
     meta: dict[str, Any] | None = None,
-) -> tuple[TreeModel, Any]:
-    """The exported model and the fitted library classifier, trained on ``scans``."""
+) -> tuple[Segmenter, TreeModel]:
+    """The model of ``kind`` (``"trees"``: the boosted trees; ``"mlp"``: the network distilled
+    from them) and the exported trees, trained on ``scans``."""
     X, y = training_set(scans, points_per_scan=points_per_scan)
     t0 = time.perf_counter()
     clf = fit(X, y, params)
@@ -139,7 +237,17 @@ def train(
         "params": params or PARAMS,
         "fit_s": round(time.perf_counter() - t0, 1),
     }
-    return export_sklearn(clf, CLASS_IDS, (meta or {}) | info), clf
+    teacher = export_sklearn(clf, CLASS_IDS, (meta or {}) | info)
+    if kind == "trees":
+        return teacher, teacher
+    if kind != "mlp":
+        raise ValueError(f"unknown model kind {kind!r}")
+    p = STUDENT | (student or {})
+    XS = np.concatenate([X, student_points(scans, p["extra_per_scan"])])
+    t0 = time.perf_counter()
+    model = distil(teacher, XS, p, meta=teacher.meta | {"student_points": len(XS)})
+    model.meta["student_fit_s"] = round(time.perf_counter() - t0, 1)
+    return model, teacher
 
 
 @dataclass
@@ -169,7 +277,7 @@ class Confusion:
         }
 
 
-def score(model: TreeModel, scans: Sequence[LabelledScan]) -> Confusion:
+def score(model: Segmenter, scans: Sequence[LabelledScan]) -> Confusion:
     """The confusion of ``model`` over every labelled point of ``scans``."""
     conf = Confusion.empty()
     for s in scans:
@@ -200,21 +308,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=Path("../shared/data/real_kitti/sequences"))
     parser.add_argument("--sequences", default=",".join(SEQUENCES))
     parser.add_argument("-o", "--out", type=Path, default=shipped_model_path())
+    parser.add_argument(
+        "--kind", choices=("trees", "mlp"), default="trees", help="the trees (shipped) or the network"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     scans = labelled_scans(args.data, args.sequences.split(","))
     meta = {
-        "model": "interkey segmenter (gradient-boosted trees over geometric features)",
+        "model": "interkey segmenter ("
+        + (
+            "a small ReLU network over geometric features, distilled from gradient-boosted trees)"
+            if args.kind == "mlp"
+            else "gradient-boosted trees over geometric features)"
+        ),
         "training_data": "KITTI odometry scans (velodyne) with SemanticKITTI labels, "
         f"real_kitti sequences {args.sequences} frames with labels",
         "script": "src/interkey/segment/train.py (make segmenter)",
         "commit": git_commit(Path(__file__).resolve().parents[3]),
         "licence": "CC BY-NC-SA 4.0 (derived from KITTI and SemanticKITTI); see LICENSE-segmenter.txt",
     }
-    model, _ = train(scans, meta=meta)
+    model, _ = train(scans, kind=args.kind, meta=meta)
     save_model(model, args.out)
-    log.info("wrote %s: %d trees, %d nodes, %.1f MB", args.out, model.n_trees, len(model.feature),
-             args.out.stat().st_size / 1e6)  # fmt: skip
+    log.info("wrote %s: %s, %.2f MB", args.out, model.summary(), args.out.stat().st_size / 1e6)
     return 0
 
 

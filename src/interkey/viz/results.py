@@ -149,10 +149,15 @@ def plot_localization(
         + " %"
     )
     ax.set_title(f"{title}\n{subtitle}  ({len(gt)} frames)", fontsize=10)
-    ax.legend(
-        handles=handles, loc="best", fontsize=8, title="position error", title_fontsize=8, framealpha=0.9
-    )
     _set_extent(ax, [gt], size_px[0] / size_px[1])
+    ax.legend(
+        handles=handles,
+        loc=_clearest_corner(ax, [gt]),
+        fontsize=8,
+        title="position error",
+        title_fontsize=8,
+        framealpha=0.9,
+    )
     if projection is not None:
         latlon_axes(ax, projection)
     return _save(fig, path, dpi)
@@ -244,8 +249,8 @@ def plot_matches(
         f"{title}\n{100.0 * (have & t).sum() / n_q:.1f} % of {int(have_q.sum())} queries true at Top-1",
         fontsize=10,
     )
-    ax.legend(handles=handles, loc="best", fontsize=8, framealpha=0.9)
     _set_extent(ax, [gt, q[have_q], m[have]], size_px[0] / size_px[1])
+    ax.legend(handles=handles, loc=_clearest_corner(ax, [gt, q[have_q], m[have]]), fontsize=8, framealpha=0.9)
     if projection is not None:
         latlon_axes(ax, projection)
     return _save(fig, path, dpi)
@@ -396,6 +401,23 @@ def _set_extent(ax: Axes, groups: Sequence[np.ndarray], aspect: float) -> None:
     ax.set_ylim(centre[1] - half[1], centre[1] + half[1])
 
 
+_CORNERS = ("upper right", "upper left", "lower left", "lower right")
+
+
+def _clearest_corner(ax: Axes, groups: Sequence[np.ndarray], share: float = 0.4) -> str:
+    """The legend location among the four corners whose box (``share`` of the axes' width and
+    height) holds the fewest of the given points ((K, 2) metres, the axes' data frame); ties go
+    in matplotlib's order (upper right first). It stands in for ``loc="best"``, which tests the
+    legend against every segment of the road map and took about 2 s per figure."""
+    pts = np.concatenate([np.asarray(g, dtype=float).reshape(-1, 2) for g in groups] or [np.zeros((0, 2))])
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    u = (pts[:, 0] - x0) / (x1 - x0)
+    v = (pts[:, 1] - y0) / (y1 - y0)
+    right, left, top, bottom = u > 1.0 - share, u < share, v > 1.0 - share, v < share
+    counts = [np.sum(top & right), np.sum(top & left), np.sum(bottom & left), np.sum(bottom & right)]
+    return _CORNERS[int(np.argmin(counts))]
+
+
 def _dot(colour: str, label: str) -> Line2D:
     return Line2D([], [], marker="o", ms=6, color=colour, ls="none", label=label)
 
@@ -500,3 +522,26 @@ def plot_sequence(
             )
         )
     return written
+
+
+def plot_sequences(
+    out_dir: str | Path,
+    figures: Mapping[str, Mapping[str, Any]],
+    *,
+    workers: int = 1,
+) -> list[Path]:
+    """:func:`plot_sequence` of every sequence of ``figures`` (sequence -> its keyword arguments:
+    ``evaluations``, ``data``, ``intersections_xy``, ``projection``), on up to ``workers`` processes
+    (each figure is drawn by one single-threaded matplotlib; a benchmark of eight sequences spends
+    about a minute and a half drawing them one after the other). Returns the paths written, in
+    the order of ``figures``."""
+    n = min(int(workers), len(figures))
+    if n <= 1:
+        return [p for s, kw in figures.items() for p in plot_sequence(out_dir, s, **kw)]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn, not fork: the parent may hold Dask's or numba's threads, which fork does not copy.
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(plot_sequence, out_dir, s, **kw) for s, kw in figures.items()]
+        return [p for f in futures for p in f.result()]
