@@ -107,6 +107,25 @@ def _offer_packed(best, thr, idx, best_d, best_i, best_o, filled):  # type: igno
     return _offer(d, idx, np.int64(best & _OMASK), best_d, best_i, best_o, filled)
 
 
+@njit(nogil=True, cache=True, inline="always")
+def _min4_into(buf, blk, q, g, m, n_words):  # type: ignore[no-untyped-def]
+    """``buf[i] = min(buf[i], H(row i, q[g..g+3]))`` for the ``m`` rows of the word-major block
+    ``blk`` (W, m) uint64: four query rows share each loaded word in registers, so four cost
+    about one pass. Inlined into the kernels, where ``n_words`` is their compile-time W."""
+    for i in range(m):
+        s0 = np.uint64(0)
+        s1 = np.uint64(0)
+        s2 = np.uint64(0)
+        s3 = np.uint64(0)
+        for w in range(n_words):
+            x = blk[w, i]
+            s0 += _popcount(x ^ q[g, w])
+            s1 += _popcount(x ^ q[g + 1, w])
+            s2 += _popcount(x ^ q[g + 2, w])
+            s3 += _popcount(x ^ q[g + 3, w])
+        buf[i] = min(buf[i], min(min(s0, s1), min(s2, s3)))
+
+
 @functools.cache
 def _kernels(n_words: int) -> tuple[Callable[..., int], Callable[..., int], Callable[..., int]]:
     """The scan kernels specialised to W = ``n_words`` (a compile-time constant, so that the word
@@ -142,23 +161,11 @@ def _kernels(n_words: int) -> tuple[Callable[..., int], Callable[..., int], Call
                     buf[i] = s
                     low = min(low, s)
             else:
-                # buf[i] = min over variants of H(row i, q[v]); q has a multiple of 4 rows. Four
-                # variants share each loaded word in registers: four cost about one pass.
+                # buf[i] = min over variants of H(row i, q[v]); q has a multiple of 4 rows.
                 for i in range(m):
                     buf[i] = _NONE
                 for g in range(0, q.shape[0], 4):
-                    for i in range(m):
-                        s0 = np.uint64(0)
-                        s1 = np.uint64(0)
-                        s2 = np.uint64(0)
-                        s3 = np.uint64(0)
-                        for w in range(W):
-                            x = blk[w, i]
-                            s0 += _popcount(x ^ q[g, w])
-                            s1 += _popcount(x ^ q[g + 1, w])
-                            s2 += _popcount(x ^ q[g + 2, w])
-                            s3 += _popcount(x ^ q[g + 3, w])
-                        buf[i] = min(buf[i], min(min(s0, s1), min(s2, s3)))
+                    _min4_into(buf, blk, q, g, m, W)
                 for j in range(m):  # vectorised: most blocks hold no row that ranks
                     low = min(low, buf[j])
             if np.int64(low) > thr:
@@ -293,18 +300,7 @@ def _kernels(n_words: int) -> tuple[Callable[..., int], Callable[..., int], Call
                 v = g * per
                 end = v + per
                 while v + 4 <= end:
-                    for i in range(m):
-                        s0 = np.uint64(0)
-                        s1 = np.uint64(0)
-                        s2 = np.uint64(0)
-                        s3 = np.uint64(0)
-                        for w in range(W):
-                            x = blk[w, i]
-                            s0 += _popcount(x ^ q[v, w])
-                            s1 += _popcount(x ^ q[v + 1, w])
-                            s2 += _popcount(x ^ q[v + 2, w])
-                            s3 += _popcount(x ^ q[v + 3, w])
-                        buf[i] = min(buf[i], min(min(s0, s1), min(s2, s3)))
+                    _min4_into(buf, blk, q, v, m, W)
                     v += 4
                 while v < end:
                     for i in range(m):
