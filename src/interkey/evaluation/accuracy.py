@@ -37,6 +37,7 @@ from ..datasets.sim import SimulatedSequence
 from ..errors import InterkeyError
 from ..exports import write_evaluation_files
 from ..fileio import atomic_write_text
+from ..formats.kitti_odometry import kitti_dir
 from ..geo import Projection
 from ..matching.match import Matcher
 from ..matching.verify import verifier_for
@@ -341,16 +342,14 @@ def longest_first(jobs: Sequence[tuple[str, int]], data_dir: Path) -> list[tuple
 
 
 def _drive_frames(data_dir: Path, sequence: str) -> int:
-    """Lines of the sequence's KITTI poses file under ``data_dir`` (the shared data folder or its
-    ``kitti_odometry/``, as :func:`~interkey.sim.routes.kitti_route` reads it); 0 without one (the
-    job itself then says what is missing)."""
-    for root in (data_dir / "kitti_odometry", data_dir):
-        try:
-            with open(root / "poses" / f"{sequence}.txt", "rb") as fh:
-                return sum(1 for _ in fh)
-        except OSError:
-            continue
-    return 0
+    """Lines of the sequence's KITTI poses file in the data folder (found as
+    :func:`~interkey.sim.routes.kitti_route` finds it, :func:`~interkey.formats.kitti_odometry.kitti_dir`);
+    0 without one (the job itself then says what is missing)."""
+    try:
+        with open(kitti_dir(data_dir) / "poses" / f"{sequence}.txt", "rb") as fh:
+            return sum(1 for _ in fh)
+    except OSError:
+        return 0
 
 
 def with_seed(cfg: Config, seed: int) -> Config:
