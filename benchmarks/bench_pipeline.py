@@ -13,7 +13,11 @@ around the true pose, ``register.enabled``; the Kalman update after it is a few 
 and not timed).
 
     python -m benchmarks.bench_pipeline [--length 1500] [--seed 0] [--yaw-search DEG] [--shift M]
-        [--no-verify]
+        [--no-verify] [--default-allocator]
+
+As the ``interkey`` command does, the process keeps freed memory in its heap
+(:func:`interkey.allocator.keep_freed_memory`); ``--default-allocator`` leaves glibc's defaults,
+for comparison.
 
 Prints the median and the 90th percentile of each stage and of their sum, and the machine; then
 one ``stage_ms: <stage> <median>`` line per stage and for the total, for scripts to read (the
@@ -41,6 +45,7 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 import numpy as np
 
 from benchmarks.bench_sim import machine
+from interkey.allocator import keep_freed_memory
 from interkey.config import Config
 from interkey.database.ikdb import build_database
 from interkey.datasets.sim import SimulatedSequence
@@ -103,7 +108,9 @@ def main() -> None:
         "--shift", type=float, default=None, help="match.building_shift_m (default: the configuration's)"
     )
     ap.add_argument("--no-verify", action="store_true", help="match.verify_geometry off")
+    ap.add_argument("--default-allocator", action="store_true", help="glibc's own mmap and trim thresholds")
     args = ap.parse_args()
+    kept = False if args.default_allocator else keep_freed_memory()
     import cv2
 
     cv2.setNumThreads(1)
@@ -172,6 +179,7 @@ def main() -> None:
             _timed(registered, stages["register"])
         totals.append(sum(v[-1] for k, v in stages.items() if len(v) > before[k]))
     print(f"machine: {machine()}, one thread used")
+    print(f"allocator: {'freed memory kept (interkey.allocator)' if kept else 'the C library defaults'}")
     print(f"drive {args.length:.0f} m, {len(totals)} windows, database {len(db)} keypoints")
     print(f"orientation refinement: {cfg.match.yaw_search_deg:g} degrees, {len(turns)} turns per orientation")
     print(f"offset search: {cfg.match.building_shift_m:g} m, {len(shifts)} building shifts per description")

@@ -19,7 +19,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "interkey"
 
 LAYERS: dict[int, tuple[str, ...]] = {
-    0: ("interkey", "errors", "signals"),
+    0: ("interkey", "errors", "signals", "allocator"),
     1: ("config", "geo", "progress", "fileio", "cluster", "bounds"),
     2: ("types",),
     3: ("formats",),

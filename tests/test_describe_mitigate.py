@@ -10,7 +10,7 @@ import pytest
 
 from interkey.config import DescribeConfig
 from interkey.describe import REASON_EMPTY, REASON_FEW_BRANCHES, describe, mitigate_site
-from interkey.describe.mitigate import cast_rays, refine_point, road_within, runs_outward
+from interkey.describe.mitigate import cast_rays, raster_numbered, refine_point, road_within, runs_outward
 from interkey.geo import metric_to_pixel, pixel_centres_to_metric
 from interkey.types import Site
 from synthetic import SMALL_IMAGE, _polyline, small_describe_config, synthetic_site
@@ -329,3 +329,21 @@ def test_shift_buildings_moves_the_building_imprint_only_by_whole_pixels() -> No
     assert not edge.building.any()
     failed = mitigate_site(synthetic_site(_deg(0)), DescribeConfig())
     assert not failed.ok and shift_buildings(failed, (3.0, 0.0)) is failed
+
+
+def test_opencv_components_renumbered_in_raster_order_are_scipys_labels() -> None:
+    """find_branches labels the annulus with OpenCV and renumbers: the labels scipy gives."""
+    import cv2
+    from scipy import ndimage
+
+    from interkey.geo import pixels
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        shape = tuple(int(v) for v in rng.integers(3, 150, 2))
+        mask = rng.random(shape) < rng.uniform(0.01, 0.6)
+        want, n_want = ndimage.label(mask, np.ones((3, 3), bool))
+        n, cv_labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+        rows, cols = pixels(mask)
+        assert n - 1 == n_want
+        np.testing.assert_array_equal(raster_numbered(cv_labels[rows, cols], n - 1), want[rows, cols])

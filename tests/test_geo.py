@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from interkey.geo import SE2, Georeference, Projection, metric_to_pixel, pixel_to_metric
+from interkey.geo import SE2, Georeference, Projection, metric_to_pixel, pixel_to_metric, pixels
 
 
 def test_se2_compose_inverse_apply() -> None:
@@ -73,3 +73,23 @@ def test_enu_convention_is_metric_east_north() -> None:
     g = Projection(48.98, 8.39).forward(lat, lon)
     # Topocentric east/north and a transverse Mercator on the same origin agree to millimetres at 1 km.
     np.testing.assert_allclose(g, [[0.0, 0.0], [1000.0, 0.0], [0.0, 1000.0]], atol=0.01)
+
+
+@pytest.mark.parametrize("shape", [(750, 750), (7, 3), (1, 9), (13, 1), (9, 8), (0, 5)])
+@pytest.mark.parametrize("density", [0.0, 0.003, 0.3, 1.0])
+def test_pixels_are_numpys_nonzero_in_raster_order(shape: tuple[int, int], density: float) -> None:
+    rng = np.random.default_rng(shape[0] * 31 + shape[1])
+    mask = rng.random(shape) < density
+    for img in (mask, mask.astype(np.uint8) * 255, np.asfortranarray(mask)):
+        rows, cols = pixels(img)
+        want_rows, want_cols = np.nonzero(mask)
+        assert rows.dtype == cols.dtype == np.int64
+        np.testing.assert_array_equal(rows, want_rows)
+        np.testing.assert_array_equal(cols, want_cols)
+
+
+def test_pixels_refuses_what_is_not_a_binary_image() -> None:
+    with pytest.raises(ValueError, match="bool or uint8"):
+        pixels(np.ones((3, 3), np.float32))
+    with pytest.raises(ValueError, match="bool or uint8"):
+        pixels(np.ones(9, bool))

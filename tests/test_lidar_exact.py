@@ -413,3 +413,24 @@ def test_compiled_thinning_to_cells_keeps_numpys_points() -> None:
         owner[key] = np.arange(len(key))
         want = pts[owner[key] == np.arange(len(key))].astype(np.float32)
         assert np.array_equal(thin_to_cells(pts, 0.08), want)
+
+
+@pytest.mark.parametrize("fill", [True, False])
+def test_keyframe_points_of_a_float64_scan_without_footprint_are_the_masked_points(fill: bool) -> None:
+    """The compiled classification compares ranges in the points' own precision, as numpy does
+    with a Python float, and keeps no free space where the footprint is not filled."""
+    rng = np.random.default_rng(17)
+    cfg = with_overrides(Config(), {"lidar": {"fill_footprint": fill}})
+    lc = cfg.lidar
+    n = 5000
+    # Ranges straddling the limit by less than float32's spacing there.
+    r = lc.max_range_m + rng.choice([-1e-6, 0.0, 1e-6, -3.0, 3.0], n)
+    a = rng.uniform(-np.pi, np.pi, n)
+    pts = np.c_[r * np.cos(a), r * np.sin(a), rng.uniform(-2.0, 6.0, n), rng.random(n)]
+    labels = rng.choice(np.array([40, 50], np.uint32), n)
+    got = keyframe_points(Scan(points=pts, labels=labels), cfg)
+    near = (pts[:, 0] ** 2 + pts[:, 1] ** 2) <= lc.max_range_m**2
+    road = pts[near & (labels == 40), :3]
+    cell = cfg.image.resolution * CACHE_CELL_FRACTION
+    assert np.array_equal(got.road, thin_to_cells(road, cell))
+    assert len(got.free_range) == (FREE_SPACE_BINS if fill else 0)

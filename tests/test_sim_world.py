@@ -246,3 +246,34 @@ def test_a_mapped_grass_median_is_not_paved_over_by_sidewalks():
     outer = [(0.0, 8.0), (0.0, -8.0), (0.0, 13.8), (0.0, -13.8)]  # 5.8 m out: sidewalk, verge or not
     assert list(green.ground_code(outer)) == [W.G_ROAD, W.G_ROAD, W.G_SIDEWALK, W.G_SIDEWALK]
     assert list(paved.ground_code(outer)) == list(green.ground_code(outer))
+
+
+def test_solids_painted_at_once_are_those_painted_one_by_one() -> None:
+    """A tile's solids, their rings converted in one pass (raster._fill_each), paint exactly the
+    ids that painting each alone with _fill does: overlaps (the later on top), holes, multi-parts."""
+    import shapely
+
+    from interkey.sim.world.raster import CELL_M, TILE_CELLS, _fill, _fill_each
+
+    rng = np.random.default_rng(12)
+    side = TILE_CELLS * CELL_M
+    geoms = []
+    for _ in range(60):
+        x, y = rng.uniform(-5, side + 5, 2)
+        box = shapely.box(x, y, x + rng.uniform(0.1, 12), y + rng.uniform(0.1, 12))
+        kind = rng.integers(4)
+        if kind == 1:
+            box = box.difference(box.centroid.buffer(rng.uniform(0.2, 2)))  # a hole or a cut
+        elif kind == 2:
+            box = shapely.MultiPolygon([box, shapely.box(x + 15, y, x + 17, y + 3)])
+        elif kind == 3:
+            box = shapely.Point(x, y).buffer(rng.uniform(0.05, 4))
+        geoms.append(box)
+    geoms = np.array(geoms, dtype=object)
+    one_by_one = np.zeros((TILE_CELLS, TILE_CELLS), np.int32)
+    for i in range(len(geoms)):
+        _fill(one_by_one, geoms[i : i + 1], 0.0, 0.0, i + 1)
+    at_once = np.zeros_like(one_by_one)
+    _fill_each(at_once, geoms, 0.0, 0.0, np.arange(1, len(geoms) + 1))
+    assert (one_by_one > 0).sum() > 1000
+    np.testing.assert_array_equal(at_once, one_by_one)

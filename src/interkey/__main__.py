@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 
+from .allocator import keep_freed_memory  # ctypes only
 from .signals import ending_signals  # signal and threading only: nothing to wait for
 
 
@@ -34,6 +35,8 @@ def _ignore_group_signals_in_a_worker() -> None:
 
 
 _ignore_group_signals_in_a_worker()
+# Here, at the first import: so also in every process the command spawns (interkey.allocator).
+keep_freed_memory()
 
 
 def _terminate(signum: int, frame: object) -> None:

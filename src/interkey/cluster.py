@@ -39,6 +39,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from typing import Any
 
+from .allocator import keep_freed_memory
 from .errors import InterkeyError, clip
 from .signals import signals_held
 
@@ -83,7 +84,9 @@ def dask_setup(worker: Any) -> None:
     """The workers' preload (``distributed.worker.preload``): ignore :data:`GROUP_SIGNALS` in a
     worker process (where it runs in the main thread). A worker of the ``interkey`` command
     ignores them from its first import already (``interkey/__main__.py``); this covers a cluster
-    started from a user's own program, once the worker has started."""
+    started from a user's own program, once the worker has started. It also keeps freed memory
+    in the worker's heap (:func:`interkey.allocator.keep_freed_memory`)."""
+    keep_freed_memory()
     if threading.current_thread() is threading.main_thread():
         for s in GROUP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal
 
-import cv2
+import numba
 import numpy as np
 import pyproj
 
@@ -405,13 +405,57 @@ def _enu_transformer(lat0: float, lon0: float, alt0: float) -> pyproj.Transforme
 
 def pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols), each (n,) int64 in raster order, of the set pixels of an (M, M) bool or
-    uint8 image. (``np.nonzero`` takes milliseconds on a sparse 750 x 750 image; OpenCV's
-    ``findNonZero`` a few microseconds.)"""
-    pts = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask)
-    if pts is None:
+    uint8 image. (``np.nonzero`` takes milliseconds on a sparse 750 x 750 image, OpenCV's
+    ``findNonZero`` half a millisecond; :func:`_set_pixels` skips eight empty pixels at a time.)"""
+    img = np.ascontiguousarray(mask)
+    if img.dtype == bool:
+        img = img.view(np.uint8)
+    if img.ndim != 2 or img.dtype != np.uint8:
+        raise ValueError(f"pixels: expected an (H, W) bool or uint8 image, got {img.dtype} {img.shape}")
+    if img.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    pts = pts.reshape(-1, 2).astype(np.int64)
-    return pts[:, 1], pts[:, 0]
+    return _set_pixels(img.reshape(-1), img.shape[1])
+
+
+@numba.njit(cache=True)
+def _set_pixels(flat: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """(rows, cols) (n,) int64 of the non-zero bytes of the flat (H * W,) uint8 image, in raster
+    order. Two passes (count, then fill) over 8-byte words, each word's bytes looked at only when
+    the word is not 0: a centreline imprint has one pixel set in a few hundred."""
+    n = flat.shape[0]
+    whole = n - n % 8
+    words = flat[:whole].view(np.uint64)
+    count = 0
+    for i in range(words.shape[0]):
+        if words[i] != 0:
+            for j in range(8 * i, 8 * i + 8):
+                if flat[j] != 0:
+                    count += 1
+    for j in range(whole, n):
+        if flat[j] != 0:
+            count += 1
+    rows = np.empty(count, np.int64)
+    cols = np.empty(count, np.int64)
+    k = 0
+    for i in range(words.shape[0]):
+        if words[i] != 0:
+            r = (8 * i) // width
+            c = 8 * i - r * width
+            for j in range(8 * i, 8 * i + 8):
+                if flat[j] != 0:
+                    rows[k] = r
+                    cols[k] = c
+                    k += 1
+                c += 1
+                if c == width:
+                    c = 0
+                    r += 1
+    for j in range(whole, n):
+        if flat[j] != 0:
+            rows[k] = j // width
+            cols[k] = j % width
+            k += 1
+    return rows, cols
 
 
 RIM_PX = 1.5

@@ -84,10 +84,20 @@ def _keypoints(
 ) -> tuple[Keypoint, ...]:
     """One keypoint per row of ``bits`` (K, nbytes) uint8, each at ``mit``'s refined point
     turned to its yaw of ``yaws`` (K,) radians: ``T_S_K`` in the site's frame S."""
+    return _keypoints_at(bits, _poses(yaws, mit), symmetric)
+
+
+def _poses(yaws: tuple[float, ...], mit: Mitigation) -> tuple[SE2, ...]:
+    """``mit``'s refined point turned to each of ``yaws`` (radians): the keypoints' ``T_S_K``."""
     assert mit.refined is not None
     x, y = float(mit.refined[0]), float(mit.refined[1])
+    return tuple(SE2(x, y, yaw) for yaw in yaws)
+
+
+def _keypoints_at(bits: np.ndarray, poses: tuple[SE2, ...], symmetric: bool) -> tuple[Keypoint, ...]:
+    """One keypoint per row of ``bits`` (K, nbytes) uint8 and pose of ``poses`` (K,)."""
     return tuple(
-        Keypoint(bits=b, pose=SE2(x, y, yaw), symmetric=symmetric) for b, yaw in zip(bits, yaws, strict=True)
+        Keypoint(bits=b, pose=pose, symmetric=symmetric) for b, pose in zip(bits, poses, strict=True)
     )
 
 
@@ -118,9 +128,11 @@ def describe_shifted(
     yaws = tuple(yaw + turn for yaw in ori.angles for turn in turns)
     radius = cfg.outer_radius_m
     road_bits = encode_turned(set_pixel_offsets(mit.road, mit.refined, mit.resolution, radius), yaws, cfg)
+    # Every shift's keypoints stand at the same poses (frozen, so shared).
+    poses = _poses(yaws, mit)
     keypoints: list[Keypoint] = []
     for offsets in shifted_building_offsets(mit, shifts, radius):
-        keypoints += _keypoints(road_bits | encode_turned(offsets, yaws, cfg), yaws, mit, ori.symmetric)
+        keypoints += _keypoints_at(road_bits | encode_turned(offsets, yaws, cfg), poses, ori.symmetric)
     return Description(tuple(keypoints), reason=None, refined=mit.refined.copy(), branches=len(mit.branches))
 
 

@@ -50,7 +50,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from ..config import DescribeConfig
 from ..geo import RIM_PX, metric_to_pixel, pixel_centres_to_metric, pixels
@@ -250,11 +249,13 @@ def find_branches(
     min_px = max(min_length_m / resolution, 1.0)
     ann = _cut_at_junctions(ann, rows, cols, d2, ri, ro, min_px)
 
-    labels, n = ndimage.label(ann, _EIGHT)
+    labels, n = _components(np.ascontiguousarray(ann).view(np.uint8))
     if n == 0:
         return ()
     rows, cols = pixels(ann)
-    lab = labels[rows, cols]
+    # Numbered as scipy's ndimage.label numbers them (which the branches' order on equal start
+    # angles follows), in a fifth of its time.
+    lab = raster_numbered(labels[rows, cols], n)
     order = np.argsort(lab, kind="stable")
     rows, cols, lab = rows[order], cols[order], lab[order]
     d2 = dist2(rows, cols)
@@ -299,6 +300,19 @@ def _components(mask: np.ndarray) -> tuple[np.ndarray, int]:
     and their number. Only the partition is used (OpenCV's numbering may differ from scipy's)."""
     n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     return labels, n - 1
+
+
+def raster_numbered(labels: np.ndarray, n: int) -> np.ndarray:
+    """Component labels (P,) int, 1..n, of the set pixels of an image in raster order,
+    renumbered so that the components are numbered 1..n in the raster order of their first
+    pixels, as ``scipy.ndimage.label`` numbers them (OpenCV numbers them otherwise). Returns
+    (P,) int64."""
+    labels = np.asarray(labels, dtype=np.int64)
+    first = np.full(n + 1, len(labels), np.int64)
+    np.minimum.at(first, labels, np.arange(len(labels)))
+    new = np.zeros(n + 1, np.int64)
+    new[1 + np.argsort(first[1:], kind="stable")] = np.arange(1, n + 1)
+    return new[labels]
 
 
 def _cut_at_junctions(

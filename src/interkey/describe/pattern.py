@@ -211,8 +211,8 @@ def pack_cells(cells: np.ndarray, q: int) -> np.ndarray:
 
 
 def _set_pixels(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.nonzero`` of a 2-D image: (rows, cols) int64 in raster order (OpenCV's, much faster,
-    for the bool and uint8 imprints)."""
+    """``np.nonzero`` of a 2-D image: (rows, cols) int64 in raster order (for the bool and uint8
+    imprints :func:`~interkey.geo.pixels`, much faster)."""
     if image.dtype in (np.bool_, np.uint8):
         return pixels(image)
     rows, cols = np.nonzero(image)

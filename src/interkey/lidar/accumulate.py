@@ -46,6 +46,9 @@ from functools import lru_cache
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from ..config import Config
 from ..types import Scan, ScanSequence
@@ -196,7 +199,7 @@ def _cell_keys(points: np.ndarray, cell: float, key: np.ndarray) -> int:  # prag
 @numba.njit(cache=True)
 def _last_of_cells(key: np.ndarray, n_cells: int) -> np.ndarray:  # pragma: no cover - compiled
     """(N,) bool: the last point of each cell (key in [0, n_cells))."""
-    owner = np.empty(n_cells, np.int64)
+    owner = np.empty(n_cells, np.int32)  # the grid is large and written sparsely: half its bytes
     for i in range(key.shape[0]):
         owner[key[i]] = i
     keep = np.empty(key.shape[0], np.bool_)
@@ -222,14 +225,19 @@ def _free_space(
     xyz: np.ndarray, r2: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_range_m: float
 ) -> np.ndarray:
     """:func:`free_space` given ``r2`` (N,), the squared horizontal ranges ``x**2 + y**2``."""
-    out = np.zeros(FREE_SPACE_BINS, np.float32)
-    x, y = xyz[:, 0], xyz[:, 1]
     keep = (r2 <= max_range_m**2) & (xyz[:, 2] < 0.0) & ~_label_mask(semantic, _NO_RETURN_LABELS)
-    if not keep.any():
-        return out
     # Column by column: gathering rows of a strided (N, 3) view is several times slower.
-    road, r = is_road[keep], np.sqrt(r2[keep])
-    b = np.floor((np.arctan2(y[keep], x[keep]) + np.pi) * (FREE_SPACE_BINS / (2 * np.pi)))
+    return _free_space_of(xyz[keep, 0], xyz[keep, 1], r2[keep], is_road[keep])
+
+
+def _free_space_of(x: np.ndarray, y: np.ndarray, r2: np.ndarray, road: np.ndarray) -> np.ndarray:
+    """:func:`free_space` of the returns that count, given as (n,) columns: ``x``, ``y`` metres,
+    ``r2`` their squared horizontal ranges, ``road`` whether each is road."""
+    out = np.zeros(FREE_SPACE_BINS, np.float32)
+    if len(r2) == 0:
+        return out
+    r = np.sqrt(r2)
+    b = np.floor((np.arctan2(y, x) + np.pi) * (FREE_SPACE_BINS / (2 * np.pi)))
     b = np.clip(b.astype(np.int64), 0, FREE_SPACE_BINS - 1)
     # Each bin's nearest return, in one compiled pass. Where a bin's nearest range is held by
     # returns of both kinds (road and not), which one counts is the sort's choice below.
@@ -293,31 +301,27 @@ def keyframe_points(scan: Scan, cfg: Config) -> KeyframePoints:
     the masking, range limit, building height filter, thinning and free space). Points with a
     non-finite coordinate are dropped and counted (``non_finite``; ``finite`` counts the others)."""
     points = scan.points
-    xyz = points[:, :3]
-    semantic = (scan.labels & 0xFFFF).astype(np.int64)
     lc = cfg.lidar
-    # Per column: a reduction over the strided (N, 3) view's rows is ten times slower.
-    finite = np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
-    n_finite = int(np.count_nonzero(finite))
-    if n_finite < len(xyz):
-        points, semantic = points[finite], semantic[finite]
-        xyz = points[:, :3]
-    is_road = _label_mask(semantic, lc.road_labels)
-    # A finite but absurd coordinate (1e30) overflows float32 when squared: it is far, not an error.
-    with np.errstate(over="ignore", invalid="ignore"):
-        r2 = xyz[:, 0] ** 2 + xyz[:, 1] ** 2
-        free = (
-            _free_space(xyz, r2, semantic, is_road, lc.free_space_max_m)
-            if lc.fill_footprint
-            else np.zeros(0, np.float32)
-        )
-        near = r2 <= lc.max_range_m**2
+    lut = _class_lut(
+        tuple(lc.road_labels), tuple(lc.building_labels), tuple(lc.veto_labels), _NO_RETURN_LABELS
+    )
+    # One compiled pass classifies every point (finite, range, label): numpy's masks, label look-
+    # ups and index lists over the ~120 000 points took 2 ms a keyframe.
+    road_i, building_i, ground_i, free_i, free_road, free_r2, n_finite = _classify(
+        points,
+        scan.labels,
+        lut,
+        # In the points' precision, as numpy compares an array with a Python float.
+        points.dtype.type(lc.max_range_m**2),
+        points.dtype.type(lc.free_space_max_m**2 if lc.fill_footprint else -1.0),
+    )
+    free = np.zeros(0, np.float32)
+    if lc.fill_footprint:
+        free = _free_space_of(points[free_i, 0], points[free_i, 1], free_r2, free_road)
     # Whole rows of the contiguous point array, then the x, y, z columns: gathering rows of the
     # strided (N, 3) view directly is six times slower.
-    road = np.take(points, np.flatnonzero(near & is_road), axis=0)[:, :3]
-    building = np.take(points, np.flatnonzero(near & _label_mask(semantic, lc.building_labels)), axis=0)[
-        :, :3
-    ]
+    road = np.take(points, road_i, axis=0)[:, :3]
+    building = np.take(points, building_i, axis=0)[:, :3]
     if lc.building_min_height_m is not None and len(building):
         plane = ground_plane(road)
         if plane is not None:
@@ -328,15 +332,95 @@ def keyframe_points(scan: Scan, cfg: Config) -> KeyframePoints:
     cell = cfg.image.resolution * CACHE_CELL_FRACTION
     ground = np.zeros((0, 3), np.float32)
     if lc.veto_labels:
-        ground = np.take(points, np.flatnonzero(near & _label_mask(semantic, lc.veto_labels)), axis=0)[:, :3]
+        ground = np.take(points, ground_i, axis=0)[:, :3]
     return KeyframePoints(
         road=thin_to_cells(road, cell),
         building=thin_to_cells(building, cell),
         free_range=free,
         ground=thin_to_cells(ground, cell),
-        finite=n_finite,
-        non_finite=len(scan.points) - n_finite,
+        finite=int(n_finite),
+        non_finite=len(scan.points) - int(n_finite),
     )
+
+
+_ROAD, _BUILDING, _VETO, _NO_RETURN = 1, 2, 4, 8
+"""Bits of :func:`_class_lut`."""
+
+
+@lru_cache(maxsize=32)
+def _class_lut(
+    road: tuple[int, ...], building: tuple[int, ...], veto: tuple[int, ...], no_return: tuple[int, ...]
+) -> np.ndarray:
+    """(65536,) uint8 by raw semantic id: bit :data:`_ROAD` where the id is one of ``road``,
+    :data:`_BUILDING` of ``building``, :data:`_VETO` of ``veto``, :data:`_NO_RETURN` of
+    ``no_return`` (read-only: shared by every scan of a run)."""
+    lut = np.zeros(1 << 16, np.uint8)
+    for bit, labels in ((_ROAD, road), (_BUILDING, building), (_VETO, veto), (_NO_RETURN, no_return)):
+        lut[[int(v) & 0xFFFF for v in labels]] |= bit
+    lut.flags.writeable = False
+    return lut
+
+
+@numba.njit(cache=True)
+def _classify(points, labels, lut, max_r2, free_r2_max):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The points of a scan that :func:`keyframe_points` keeps, in one pass.
+
+    ``points`` (N, >= 3) float32 metres, ``labels`` (N,) SemanticKITTI labels (the lower 16 bits
+    index ``lut``, :func:`_class_lut`); ``max_r2`` and ``free_r2_max`` squared ranges in the
+    points' dtype (``free_r2_max < 0``: no free space). Only points with finite x, y, z count. Returns, as
+    (n,) int64 row indices in increasing order: the road, building and vetoing points within
+    ``max_r2`` of the sensor (horizontally); the returns of the free space (within
+    ``free_r2_max``, below the sensor, not unlabeled or outlier) with, per return, whether it
+    is road (bool) and its squared range (float32); and the number of finite points. The squared
+    range is ``x * x + y * y`` in float32, as numpy's ``x**2 + y**2``."""
+    n = points.shape[0]
+    kind = np.zeros(n, np.uint8)
+    r2 = np.empty(n, points.dtype)
+    counts = np.zeros(4, np.int64)
+    n_finite = 0
+    for i in range(n):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            continue
+        n_finite += 1
+        q = x * x + y * y
+        r2[i] = q
+        c = lut[labels[i] & 0xFFFF]
+        k = np.uint8(0)
+        if q <= max_r2:
+            k = c & 7
+        if q <= free_r2_max and z < 0.0 and (c & 8) == 0:
+            k |= 8
+        kind[i] = k
+        for b in range(4):
+            if k & (1 << b):
+                counts[b] += 1
+    road = np.empty(counts[0], np.int64)
+    building = np.empty(counts[1], np.int64)
+    ground = np.empty(counts[2], np.int64)
+    free = np.empty(counts[3], np.int64)
+    free_road = np.empty(counts[3], np.bool_)
+    free_r2 = np.empty(counts[3], points.dtype)
+    at = np.zeros(4, np.int64)
+    for i in range(n):
+        k = kind[i]
+        if k == 0:
+            continue
+        if k & 1:
+            road[at[0]] = i
+            at[0] += 1
+        if k & 2:
+            building[at[1]] = i
+            at[1] += 1
+        if k & 4:
+            ground[at[2]] = i
+            at[2] += 1
+        if k & 8:
+            free[at[3]] = i
+            free_road[at[3]] = (lut[labels[i] & 0xFFFF] & 1) != 0
+            free_r2[at[3]] = r2[i]
+            at[3] += 1
+    return road, building, ground, free, free_road, free_r2, n_finite
 
 
 class KeyframeCache:
@@ -412,15 +496,42 @@ class KeyframeCache:
         return value
 
 
+@intrinsic
+def _fma32(typingctx, a, b, c):  # type: ignore[no-untyped-def]
+    """``a * b + c`` of three float32 with one rounding (LLVM ``fma``: one VFMADD)."""
+    sig = types.float32(types.float32, types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        f32 = ir.FloatType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [f32], ir.FunctionType(f32, [f32, f32, f32]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@numba.njit(cache=True)
+def _move(pts: np.ndarray, A: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """``out[i] = A @ pts[i] + b`` for (n, 3) float32 points, (2, 3) and (2,) float32, into
+    (n, 2) float32 ``out``.
+
+    The sum is the one numpy's ``pts @ A.T`` gives through OpenBLAS (an FMA chain over the three
+    coordinates, first to last), then ``+ b`` rounded again: the same bits as the former
+    ``np.matmul`` and offset (``tests/test_lidar_accumulate.py`` compares them), in a third of
+    the time (three calls per keyframe and strided column additions cost more than the product)."""
+    a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
+    a10, a11, a12 = A[1, 0], A[1, 1], A[1, 2]
+    b0, b1 = b[0], b[1]
+    for i in range(pts.shape[0]):
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        out[i, 0] = _fma32(a02, z, _fma32(a01, y, a00 * x)) + b0
+        out[i, 1] = _fma32(a12, z, _fma32(a11, y, a10 * x)) + b1
+
+
 def _moved_into(out: np.ndarray, at: int, pts: np.ndarray, A: np.ndarray, b: np.ndarray) -> int:
     """Write ``pts @ A.T + b`` ((n, 3) float32 points, (2, 3) and (2,) float32) into rows ``at``
-    onwards of ``out`` (N, 2) float32; returns the row after them. The product is numpy's own,
-    into place; the offset is added column by column, since broadcasting a (2,) vector over
-    (n, 2) rows runs several times slower than the product itself."""
-    rows = out[at : at + len(pts)]
-    np.matmul(pts, A.T, out=rows)
-    rows[:, 0] += b[0]
-    rows[:, 1] += b[1]
+    onwards of ``out`` (N, 2) float32 (:func:`_move`); returns the row after them."""
+    if len(pts):
+        _move(pts, A, b, out[at : at + len(pts)])
     return at + len(pts)
 
 

@@ -270,7 +270,9 @@ def _guo_hall(img: np.ndarray, table: np.ndarray) -> None:  # pragma: no cover -
     cand = np.empty(n_fg, np.int64)
     nxt = np.empty(n_fg, np.int64)
     marked = np.empty(n_fg, np.int64)
-    changed = np.full(flat.size, -1, np.int64)  # subiteration after which the neighbourhood last changed
+    # The subiteration after which a pixel's neighbourhood last changed (int32: the image is
+    # large and touched sparsely; its size is what costs).
+    changed = np.full(flat.size, -1, np.int32)
     queued = np.zeros(flat.size, np.uint8)
     n_cand = 0
     for i in range(n_fg):
@@ -443,7 +445,7 @@ def _prune_walks(
     m_rows, m_cols = sk.shape
     ring_r = np.array([-1, -1, 0, 1, 1, 1, 0, -1])
     ring_c = np.array([0, 1, 1, 1, 0, -1, -1, -1])
-    seen = np.zeros((m_rows, m_cols), np.int64)  # the walk (counted from 1) that last saw a pixel
+    seen = np.zeros((m_rows, m_cols), np.int32)  # the walk (counted from 1) that last saw a pixel
     cap = 8 * (int(max_length_px) + 2) + 1
     path_r = np.empty(cap, np.int64)
     path_c = np.empty(cap, np.int64)
@@ -537,12 +539,15 @@ def footprint_mask(
         return np.round(rc[:, ::-1] * 16.0).astype(np.int32)
 
     if free_space is not None and len(free_space):
-        cv2.fillPoly(img, [to_cv(p) for p in free_space], 1, lineType=cv2.LINE_8, shift=4)
+        # Every polygon's vertices converted in one call (the conversion is per vertex).
+        polygons = to_cv(free_space).reshape(len(free_space), -1, 2)
+        cv2.fillPoly(img, list(polygons), 1, lineType=cv2.LINE_8, shift=4)
     if path_xy is not None and len(path_xy) and half_width_m > 0:
         xy = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
         r16 = round(half_width_m / resolution * 16.0)
-        for p in to_cv(xy):
-            cv2.circle(img, (int(p[0]), int(p[1])), r16, 1, thickness=-1, lineType=cv2.LINE_8, shift=4)
+        # Python ints for OpenCV: a list, not numpy scalars taken one by one.
+        for col, row in to_cv(xy).tolist():
+            cv2.circle(img, (col, row), r16, 1, thickness=-1, lineType=cv2.LINE_8, shift=4)
         # OpenCV's thick lines come out a pixel or two wider than asked: each step of the path is
         # its own rectangle instead.
         step = np.diff(xy, axis=0)
@@ -554,7 +559,7 @@ def footprint_mask(
         quads = to_cv(np.stack((a + side, a + d + side, a + d - side, a - side), axis=1)).reshape(-1, 4, 2)
         for quad in quads:
             cv2.fillConvexPoly(img, quad, 1, lineType=cv2.LINE_8, shift=4)
-    return img.astype(bool)
+    return img.view(bool)
 
 
 def make_imprints(cloud: Cloud, cfg: Config) -> LidarImprints:
@@ -599,7 +604,7 @@ def persistent_pixels(
     if source.ndim == 1 and len(source) == len(xy) and source.min() >= 0 and (np.diff(source) >= 0).all():
         # The points come keyframe by keyframe (as accumulate gives them): a pixel's count goes up
         # whenever a point of a keyframe it has not seen yet lands on it. No sort.
-        counts = np.zeros(m * m, np.int64)
+        counts = np.zeros(m * m, np.int32)
         _count_sources(_as_points(xy), source.astype(np.int64), m, resolution, counts)
         return (counts >= min_keyframes).reshape(m, m)
     rc = np.floor(metric_to_pixel(xy, m, resolution)).astype(np.int64)
@@ -616,7 +621,7 @@ def _count_sources(
 ) -> None:  # pragma: no cover - compiled
     """Per pixel of the flat (M * M,) ``counts``, the number of different ``source`` values among
     the points (N, 2) metres landing on it; ``source`` (N,) non-decreasing and >= 0."""
-    last = np.full(counts.shape[0], -1, np.int64)
+    last = np.full(counts.shape[0], -1, np.int32)
     for i in range(xy.shape[0]):
         k = _pixel_index(xy[i, 0], xy[i, 1], m, resolution)
         if k >= 0 and last[k] != source[i]:

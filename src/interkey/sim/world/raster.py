@@ -167,8 +167,8 @@ class World:
                 _fill(ground, geoms[np.sort(idx)], x0, y0, code)
         # Layer A: each solid's index + 1, painted in draw order, then looked up.
         ids = np.zeros((TILE_CELLS, TILE_CELLS), dtype=np.int32)
-        for i in np.sort(self._solid_tree.query(box)):
-            _fill(ids, self.solids.geoms[i : i + 1], x0, y0, int(i) + 1)
+        near = np.sort(self._solid_tree.query(box))
+        _fill_each(ids, self.solids.geoms[near], x0, y0, near + 1)
         hit = ids > 0
         k = ids[hit] - 1
         a_bot[:] = 0
@@ -212,6 +212,31 @@ def _fill(img: np.ndarray, geoms: np.ndarray, x0: float, y0: float, value: int) 
     pix = np.round((coords - (x0, y0)) * scale - 0.5 * (1 << _SHIFT_BITS)).astype(np.int32)
     cuts = np.flatnonzero(np.diff(index)) + 1
     cv2.fillPoly(img, np.split(pix, cuts), int(value), lineType=cv2.LINE_8, shift=_SHIFT_BITS)
+
+
+def _fill_each(img: np.ndarray, geoms: np.ndarray, x0: float, y0: float, values: np.ndarray) -> None:
+    """Paint each polygon of ``geoms`` (K,) with its own value of ``values`` (K,) int, in order
+    (a later one over an earlier one): :func:`_fill` of each alone, the rings of all of them
+    converted at once (shapely's per-call cost was most of a tile's time)."""
+    if len(geoms) == 0:
+        return
+    polys, owner = shapely.get_parts(geoms, return_index=True)
+    polygon = shapely.get_type_id(polys) == 3
+    polys, owner = polys[polygon], owner[polygon]
+    if len(polys) == 0:
+        return
+    rings, ring_poly = shapely.get_rings(polys, return_index=True)
+    coords, index = shapely.get_coordinates(rings, return_index=True)
+    scale = (1 << _SHIFT_BITS) / CELL_M
+    pix = np.round((coords - (x0, y0)) * scale - 0.5 * (1 << _SHIFT_BITS)).astype(np.int32)
+    starts = np.searchsorted(index, np.arange(len(rings) + 1))
+    ring_owner = owner[ring_poly]
+    # Rings come geometry by geometry, so each geometry's rings are one run.
+    bounds = np.flatnonzero(np.diff(ring_owner)) + 1
+    for first, last in zip(np.r_[0, bounds], np.r_[bounds, len(rings)], strict=True):
+        parts = [pix[starts[r] : starts[r + 1]] for r in range(first, last) if starts[r + 1] > starts[r]]
+        if parts:
+            cv2.fillPoly(img, parts, int(values[ring_owner[first]]), lineType=cv2.LINE_8, shift=_SHIFT_BITS)
 
 
 def _crown(lo: np.ndarray, hi: np.ndarray, cx: float, cy: float, r: float, zc: float, half: float) -> None:
