@@ -346,6 +346,81 @@ def render_shares(rows: Mapping[str, Mapping[str, Any]]) -> str:
     return table + f"\nkept least by the paper mode against the defaults: {stage} (x {ratio:.2f})\n"
 
 
+SUMMARY_HEADER = [
+    "sequence",
+    "variant",
+    "seeds",
+    "queries",
+    "near (% of queries)",
+    "near Top-1 (% of near)",
+    "accepted (true)",
+    "Top-1 all (%)",
+    "Recall@5 m (%)",
+]
+
+
+def _mean_std(values: Sequence[float], digits: int = 1) -> str:
+    """``mean ± std`` (population std over the seeds) of finite ``values``, ``-`` when none."""
+    v = np.array([x for x in values if math.isfinite(x)], dtype=float)
+    if len(v) == 0:
+        return report.MISSING
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
+
+
+def pooled(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One seed's rows of several sequences (one variant) added up: the counts summed, the shares
+    recomputed from the sums (``near_share``, ``recall_near_top1``, ``recall_top1``), and
+    ``recall_5m`` weighted by the sequences' frames (as the benchmark's frame-weighted average)."""
+    total = {
+        k: sum(int(r[k]) for r in rows) for k in ("queries", "near", "near_top1", "accepted", "accepted_true")
+    }
+    frames = sum(int(r.get("frames", 0)) for r in rows)
+    r5 = metrics.recall_key(RADIUS_M)
+    total["frames"] = frames
+    total["near_share"] = total["near"] / total["queries"] if total["queries"] else math.nan
+    total["recall_near_top1"] = total["near_top1"] / total["near"] if total["near"] else math.nan
+    hits = sum(float(r["recall_top1"]) * int(r["queries"]) for r in rows if int(r["queries"]))
+    total["recall_top1"] = hits / total["queries"] if total["queries"] else math.nan
+    total[r5] = sum(float(r[r5]) * int(r.get("frames", 0)) for r in rows) / frames if frames else math.nan
+    return total
+
+
+def render_over_seeds(rows: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
+    """Per sequence and variant, over the seeds of ``rows`` (keyed ``"<sequence>/<seed>"``, then
+    variant, as :func:`run` gives them): mean ± std of each figure, the counts of queries and
+    accepted as means; then every variant pooled over the sequences of each seed
+    (:func:`pooled`), "all". Percentages of the shares."""
+    by: dict[str, dict[str, list[Mapping[str, Any]]]] = {}
+    seeds: dict[str, set[str]] = {}
+    for where, variants in rows.items():
+        seq, seed = where.split("/")
+        for name, r in variants.items():
+            by.setdefault(seq, {}).setdefault(name, []).append(r)
+            seeds.setdefault(name, set()).add(seed)
+    per_seed: dict[str, dict[str, list[Mapping[str, Any]]]] = {}
+    for where, variants in rows.items():
+        seed = where.split("/")[1]
+        for name, r in variants.items():
+            per_seed.setdefault(name, {}).setdefault(seed, []).append(r)
+    r5 = metrics.recall_key(RADIUS_M)
+
+    def line(seq: str, name: str, rs: Sequence[Mapping[str, Any]]) -> list[str]:
+        return [
+            seq, name, str(len(rs)),
+            _mean_std([float(r["queries"]) for r in rs], 0),
+            _mean_std([100.0 * float(r["near_share"]) for r in rs]),
+            _mean_std([100.0 * float(r["recall_near_top1"]) for r in rs]),
+            f"{np.mean([r['accepted'] for r in rs]):.1f} ({np.mean([r['accepted_true'] for r in rs]):.1f})",
+            _mean_std([100.0 * float(r["recall_top1"]) for r in rs]),
+            _mean_std([100.0 * float(r[r5]) for r in rs]),
+        ]  # fmt: skip
+
+    cells = [line(seq, name, rs) for seq in sorted(by) for name, rs in by[seq].items()]
+    for name, by_seed in per_seed.items():
+        cells.append(line("all", name, [pooled(rs) for _, rs in sorted(by_seed.items())]))
+    return report.render_table(SUMMARY_HEADER, cells, align="ll" + "r" * (len(SUMMARY_HEADER) - 2))
+
+
 def git_commit() -> str:
     """``git rev-parse --short HEAD`` of the checkout (read only), ``unknown`` without git."""
     try:
@@ -370,10 +445,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     p.add_argument("--json", type=Path, default=None, help="write every row to this file")
-    p.add_argument("--render", type=Path, default=None, help="print the tables of a --json file, run nothing")
+    p.add_argument(
+        "--render",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="print the tables of --json files (their rows merged, e.g. one file per seed), run nothing",
+    )
     args = p.parse_args(argv)
     if args.render is not None:
-        print_tables(report.read_results_json(args.render))
+        print_tables(merged([report.read_results_json(path) for path in args.render]))
         return
     sequences = [s for s in args.sequences.split(",") if s]
     seeds = [int(s) for s in args.seeds.split(",") if s]
@@ -396,6 +477,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     print_tables(out)
 
 
+def merged(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Several runs' outputs as one: their rows merged (a later run's row of the same sequence,
+    seed and variant replaces an earlier one's), the first run's ``meta`` with the commands and
+    commits of all of them."""
+    rows: dict[str, dict[str, Any]] = {}
+    for out in runs:
+        for where, variants in out["rows"].items():
+            rows.setdefault(where, {}).update(variants)
+    metas = [out["meta"] for out in runs]
+    meta = dict(metas[0])
+    for key in ("command", "commit", "wall"):
+        meta[key] = "; ".join(str(m[key]) for m in metas)
+    return {"variants": runs[0]["variants"], "rows": rows, "meta": meta}
+
+
 def print_tables(out: Mapping[str, Any]) -> None:
     """The tables of a run (:func:`run` with its ``meta``) on stdout."""
     meta = out["meta"]
@@ -407,6 +503,9 @@ def print_tables(out: Mapping[str, Any]) -> None:
         for name, r in rows.items():
             for v in violations(r):
                 print(f"not a waterfall: {where} {name}: {v}")
+    if len({where.split("/")[1] for where in out["rows"]}) > 1:
+        print("Over the seeds (mean ± std; accepted: mean count, of them true):\n")
+        print(render_over_seeds(out["rows"]))
 
 
 if __name__ == "__main__":

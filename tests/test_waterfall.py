@@ -13,7 +13,10 @@ from benchmarks.waterfall import (
     DEFAULTS,
     PAPER,
     first_loss,
+    merged,
+    pooled,
     render,
+    render_over_seeds,
     selected,
     stage_shares,
     variants,
@@ -170,3 +173,62 @@ def test_one_variant_per_paper_mode_key_each_the_paper_mode_but_that_key() -> No
     assert "ground veto" in names[6]
     with pytest.raises(ValueError, match="'no such addition'"):
         selected(got, ["no such addition"])
+
+
+def _row(
+    queries: int, near: int, near_top1: int, accepted: int, true: int, top1: float, r5: float, frames: int
+):
+    return {
+        "queries": queries, "near": near, "near_top1": near_top1, "accepted": accepted,
+        "accepted_true": true, "near_share": near / queries, "recall_near_top1": near_top1 / near,
+        "recall_top1": top1, "recall_5m": r5, "frames": frames,
+    }  # fmt: skip
+
+
+def test_sequences_pooled_sum_their_counts_and_weigh_recall_by_frames() -> None:
+    a = _row(10, 5, 2, 3, 1, 0.2, 0.5, 100)
+    b = _row(30, 15, 12, 9, 9, 0.4, 1.0, 300)
+    p = pooled([a, b])
+    assert (p["queries"], p["near"], p["near_top1"], p["accepted"], p["accepted_true"]) == (
+        40,
+        20,
+        14,
+        12,
+        10,
+    )
+    assert p["near_share"] == pytest.approx(0.5) and p["recall_near_top1"] == pytest.approx(14 / 20)
+    assert p["recall_top1"] == pytest.approx((2 + 12) / 40)  # hits 2 and 12
+    assert p["recall_5m"] == pytest.approx((50 + 300) / 400)
+
+
+def test_the_seed_table_gives_mean_and_std_per_sequence_and_the_pooled_eight() -> None:
+    rows = {
+        "07/0": {PAPER: _row(10, 4, 1, 0, 0, 0.1, 0.0, 100)},
+        "07/1": {PAPER: _row(10, 6, 3, 2, 2, 0.3, 0.2, 100)},
+        "00/0": {PAPER: _row(30, 3, 0, 0, 0, 0.0, 0.0, 300)},
+        "00/1": {PAPER: _row(30, 9, 3, 0, 0, 0.1, 0.0, 300)},
+    }
+    table = render_over_seeds(rows)
+    lines = {line.split("|")[1].strip(): line for line in table.splitlines() if line.startswith("|")}
+    # 07: near share 40 and 60 % -> 50.0 ± 10.0; Recall@5 m 0 and 20 % -> 10.0 ± 10.0
+    assert "50.0 ± 10.0" in lines["07"] and "10.0 ± 10.0" in lines["07"] and "1.0 (1.0)" in lines["07"]
+    # all, seed 0: 7 of 40 near (17.5 %); seed 1: 15 of 40 (37.5 %) -> 27.5 ± 10.0
+    assert "27.5 ± 10.0" in lines["all"]
+    # all, Recall@5 m: seed 0 0 %, seed 1 20 / 400 = 5 % -> 2.5 ± 2.5
+    assert "2.5 ± 2.5" in lines["all"]
+
+
+def test_runs_of_other_seeds_merge_into_one_table() -> None:
+    one = {
+        "variants": {PAPER: {}},
+        "rows": {"07/0": {PAPER: {"a": 1}}},
+        "meta": {"command": "x", "commit": "c1", "wall": "1 s"},
+    }
+    two = {
+        "variants": {PAPER: {}},
+        "rows": {"07/1": {PAPER: {"a": 2}}},
+        "meta": {"command": "y", "commit": "c2", "wall": "2 s"},
+    }
+    out = merged([one, two])
+    assert out["rows"] == {"07/0": {PAPER: {"a": 1}}, "07/1": {PAPER: {"a": 2}}}
+    assert out["meta"]["commit"] == "c1; c2"
