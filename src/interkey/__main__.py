@@ -13,7 +13,6 @@ import os
 import signal
 import sys
 
-from .allocator import keep_freed_memory  # ctypes only
 from .signals import ending_signals  # signal and threading only: nothing to wait for
 
 
@@ -32,11 +31,13 @@ def _ignore_group_signals_in_a_worker() -> None:
         for name in ("SIGINT", "SIGHUP"):
             if hasattr(signal, name):
                 signal.signal(getattr(signal, name), signal.SIG_IGN)
+        # A spawned child never runs main(): its heap is set here (interkey.allocator).
+        from .allocator import keep_freed_memory
+
+        keep_freed_memory()
 
 
 _ignore_group_signals_in_a_worker()
-# Here, at the first import: so also in every process the command spawns (interkey.allocator).
-keep_freed_memory()
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -61,6 +62,9 @@ def main() -> None:
     for s in ending:
         signal.signal(s, _stop_importing)
     try:
+        from .allocator import keep_freed_memory  # ctypes only
+
+        keep_freed_memory()
         from .cli import main as cli_main
 
         signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -365,19 +365,22 @@ def _class_lut(
 def _classify(points, labels, lut, max_r2, free_r2_max):  # type: ignore[no-untyped-def]  # pragma: no cover
     """The points of a scan that :func:`keyframe_points` keeps, in one pass.
 
-    ``points`` (N, >= 3) float32 metres, ``labels`` (N,) SemanticKITTI labels (the lower 16 bits
+    ``points`` (N, >= 3) float metres, ``labels`` (N,) SemanticKITTI labels (the lower 16 bits
     index ``lut``, :func:`_class_lut`); ``max_r2`` and ``free_r2_max`` squared ranges in the
-    points' dtype (``free_r2_max < 0``: no free space). Only points with finite x, y, z count. Returns, as
-    (n,) int64 row indices in increasing order: the road, building and vetoing points within
-    ``max_r2`` of the sensor (horizontally); the returns of the free space (within
-    ``free_r2_max``, below the sensor, not unlabeled or outlier) with, per return, whether it
-    is road (bool) and its squared range (float32); and the number of finite points. The squared
-    range is ``x * x + y * y`` in float32, as numpy's ``x**2 + y**2``."""
+    points' dtype (``free_r2_max < 0``: no free space). Only points with finite x, y, z count.
+
+    Returns, as (n,) int64 row indices in increasing order, the road, building and vetoing points
+    within ``max_r2`` of the sensor (horizontally); the returns of the free space (within
+    ``free_r2_max``, below the sensor, not unlabeled or outlier) with, per return, whether it is
+    road (bool) and its squared range; and the number of finite points. The squared range is
+    ``x * x + y * y`` in the points' dtype, as numpy's ``x**2 + y**2``."""
     n = points.shape[0]
+    kept = _ROAD | _BUILDING | _VETO
+    free = _NO_RETURN  # a point's bit for "a return of the free space" (the LUT's no-return bit)
     kind = np.zeros(n, np.uint8)
     r2 = np.empty(n, points.dtype)
-    counts = np.zeros(4, np.int64)
     n_finite = 0
+    n_road = n_building = n_ground = n_free = 0
     for i in range(n):
         x, y, z = points[i, 0], points[i, 1], points[i, 2]
         if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
@@ -386,41 +389,38 @@ def _classify(points, labels, lut, max_r2, free_r2_max):  # type: ignore[no-unty
         q = x * x + y * y
         r2[i] = q
         c = lut[labels[i] & 0xFFFF]
-        k = np.uint8(0)
-        if q <= max_r2:
-            k = c & 7
-        if q <= free_r2_max and z < 0.0 and (c & 8) == 0:
-            k |= 8
+        k = c & kept if q <= max_r2 else 0
+        if q <= free_r2_max and z < 0.0 and (c & _NO_RETURN) == 0:
+            k |= free
         kind[i] = k
-        for b in range(4):
-            if k & (1 << b):
-                counts[b] += 1
-    road = np.empty(counts[0], np.int64)
-    building = np.empty(counts[1], np.int64)
-    ground = np.empty(counts[2], np.int64)
-    free = np.empty(counts[3], np.int64)
-    free_road = np.empty(counts[3], np.bool_)
-    free_r2 = np.empty(counts[3], points.dtype)
-    at = np.zeros(4, np.int64)
+        n_road += (k & _ROAD) != 0
+        n_building += (k & _BUILDING) != 0
+        n_ground += (k & _VETO) != 0
+        n_free += (k & free) != 0
+    road = np.empty(n_road, np.int64)
+    building = np.empty(n_building, np.int64)
+    ground = np.empty(n_ground, np.int64)
+    free_at = np.empty(n_free, np.int64)
+    free_road = np.empty(n_free, np.bool_)
+    free_r2 = np.empty(n_free, points.dtype)
+    a = b = g = f = 0
     for i in range(n):
         k = kind[i]
-        if k == 0:
-            continue
-        if k & 1:
-            road[at[0]] = i
-            at[0] += 1
-        if k & 2:
-            building[at[1]] = i
-            at[1] += 1
-        if k & 4:
-            ground[at[2]] = i
-            at[2] += 1
-        if k & 8:
-            free[at[3]] = i
-            free_road[at[3]] = (lut[labels[i] & 0xFFFF] & 1) != 0
-            free_r2[at[3]] = r2[i]
-            at[3] += 1
-    return road, building, ground, free, free_road, free_r2, n_finite
+        if k & _ROAD:
+            road[a] = i
+            a += 1
+        if k & _BUILDING:
+            building[b] = i
+            b += 1
+        if k & _VETO:
+            ground[g] = i
+            g += 1
+        if k & free:
+            free_at[f] = i
+            free_road[f] = (lut[labels[i] & 0xFFFF] & _ROAD) != 0
+            free_r2[f] = r2[i]
+            f += 1
+    return road, building, ground, free_at, free_road, free_r2, n_finite
 
 
 class KeyframeCache:
