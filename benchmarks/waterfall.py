@@ -390,17 +390,12 @@ def render_over_seeds(rows: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> st
     variant, as :func:`run` gives them): mean ± std of each figure, the counts of queries and
     accepted as means; then every variant pooled over the sequences of each seed
     (:func:`pooled`), "all". Percentages of the shares."""
-    by: dict[str, dict[str, list[Mapping[str, Any]]]] = {}
-    seeds: dict[str, set[str]] = {}
+    by: dict[str, dict[str, list[Mapping[str, Any]]]] = {}  # sequence -> variant -> a row per seed
+    per_seed: dict[str, dict[str, list[Mapping[str, Any]]]] = {}  # variant -> seed -> a row per sequence
     for where, variants in rows.items():
         seq, seed = where.split("/")
         for name, r in variants.items():
             by.setdefault(seq, {}).setdefault(name, []).append(r)
-            seeds.setdefault(name, set()).add(seed)
-    per_seed: dict[str, dict[str, list[Mapping[str, Any]]]] = {}
-    for where, variants in rows.items():
-        seed = where.split("/")[1]
-        for name, r in variants.items():
             per_seed.setdefault(name, {}).setdefault(seed, []).append(r)
     r5 = metrics.recall_key(RADIUS_M)
 

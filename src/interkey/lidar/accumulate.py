@@ -218,13 +218,7 @@ def free_space(xyz: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_r
     d = 2 pi / :data:`FREE_SPACE_BINS`; its value is the horizontal range of the bin's nearest
     such return when that return is road and lies within ``max_range_m``, else 0 (the vehicle
     knows nothing beyond its own footprint in that direction). Returns (B,) float32 metres."""
-    return _free_space(xyz, xyz[:, 0] ** 2 + xyz[:, 1] ** 2, semantic, is_road, max_range_m)
-
-
-def _free_space(
-    xyz: np.ndarray, r2: np.ndarray, semantic: np.ndarray, is_road: np.ndarray, max_range_m: float
-) -> np.ndarray:
-    """:func:`free_space` given ``r2`` (N,), the squared horizontal ranges ``x**2 + y**2``."""
+    r2 = xyz[:, 0] ** 2 + xyz[:, 1] ** 2
     keep = (r2 <= max_range_m**2) & (xyz[:, 2] < 0.0) & ~_label_mask(semantic, _NO_RETURN_LABELS)
     # Column by column: gathering rows of a strided (N, 3) view is several times slower.
     return _free_space_of(xyz[keep, 0], xyz[keep, 1], r2[keep], is_road[keep])

@@ -201,15 +201,10 @@ def _fill(img: np.ndarray, geoms: np.ndarray, x0: float, y0: float, value: int) 
     """Paint polygons (array of shapely geometries, frame G) into a tile whose lower-left corner is
     (x0, y0): cell (row iy, col ix) covers x0 + [ix, ix + 1) * CELL_M, y0 + [iy, iy + 1) * CELL_M.
     Inner rings are holes (cv2's even-odd fill)."""
-    polys = shapely.get_parts(geoms)
-    polys = polys[shapely.get_type_id(polys) == 3]
-    if len(polys) == 0:
+    rings = _ring_pixels(geoms, x0, y0)
+    if rings is None:
         return
-    rings = shapely.get_rings(polys)
-    coords, index = shapely.get_coordinates(rings, return_index=True)
-    # cv2 puts integer coordinates at pixel centres; cell ix's centre is x0 + (ix + 0.5) * CELL_M.
-    scale = (1 << _SHIFT_BITS) / CELL_M
-    pix = np.round((coords - (x0, y0)) * scale - 0.5 * (1 << _SHIFT_BITS)).astype(np.int32)
+    pix, index, _ = rings
     cuts = np.flatnonzero(np.diff(index)) + 1
     cv2.fillPoly(img, np.split(pix, cuts), int(value), lineType=cv2.LINE_8, shift=_SHIFT_BITS)
 
@@ -218,25 +213,36 @@ def _fill_each(img: np.ndarray, geoms: np.ndarray, x0: float, y0: float, values:
     """Paint each polygon of ``geoms`` (K,) with its own value of ``values`` (K,) int, in order
     (a later one over an earlier one): :func:`_fill` of each alone, the rings of all of them
     converted at once (shapely's per-call cost was most of a tile's time)."""
-    if len(geoms) == 0:
+    rings = _ring_pixels(geoms, x0, y0)
+    if rings is None:
         return
+    pix, index, ring_owner = rings
+    starts = np.searchsorted(index, np.arange(len(ring_owner) + 1))
+    # Rings come geometry by geometry, so each geometry's rings are one run.
+    bounds = np.flatnonzero(np.diff(ring_owner)) + 1
+    for first, last in zip(np.r_[0, bounds], np.r_[bounds, len(ring_owner)], strict=True):
+        parts = [pix[starts[r] : starts[r + 1]] for r in range(first, last) if starts[r + 1] > starts[r]]
+        if parts:
+            cv2.fillPoly(img, parts, int(values[ring_owner[first]]), lineType=cv2.LINE_8, shift=_SHIFT_BITS)
+
+
+def _ring_pixels(geoms: np.ndarray, x0: float, y0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The rings of the polygons among ``geoms`` (K,) in a tile whose lower-left corner is (x0, y0),
+    in cv2's fixed point: (P, 2) int32 vertices, (P,) the ring of each vertex, and (R,) the
+    position in ``geoms`` of each ring's geometry; ``None`` when there is no polygon."""
+    if len(geoms) == 0:
+        return None
     polys, owner = shapely.get_parts(geoms, return_index=True)
     polygon = shapely.get_type_id(polys) == 3
     polys, owner = polys[polygon], owner[polygon]
     if len(polys) == 0:
-        return
+        return None
     rings, ring_poly = shapely.get_rings(polys, return_index=True)
     coords, index = shapely.get_coordinates(rings, return_index=True)
+    # cv2 puts integer coordinates at pixel centres; cell ix's centre is x0 + (ix + 0.5) * CELL_M.
     scale = (1 << _SHIFT_BITS) / CELL_M
     pix = np.round((coords - (x0, y0)) * scale - 0.5 * (1 << _SHIFT_BITS)).astype(np.int32)
-    starts = np.searchsorted(index, np.arange(len(rings) + 1))
-    ring_owner = owner[ring_poly]
-    # Rings come geometry by geometry, so each geometry's rings are one run.
-    bounds = np.flatnonzero(np.diff(ring_owner)) + 1
-    for first, last in zip(np.r_[0, bounds], np.r_[bounds, len(rings)], strict=True):
-        parts = [pix[starts[r] : starts[r + 1]] for r in range(first, last) if starts[r + 1] > starts[r]]
-        if parts:
-            cv2.fillPoly(img, parts, int(values[ring_owner[first]]), lineType=cv2.LINE_8, shift=_SHIFT_BITS)
+    return pix, index, owner[ring_poly]
 
 
 def _crown(lo: np.ndarray, hi: np.ndarray, cx: float, cy: float, r: float, zc: float, half: float) -> None:
