@@ -65,7 +65,7 @@ def cells_step(
     """The same step with the compiled cells."""
     motion = (math.cos(delta[2]), math.sin(delta[2]), delta[0], delta[1], centre[0], centre[1])
     idx = lines.index
-    return normal_equations(pts0, motion, lines.normal, gate * gate, idx.rings(gate), 0.5, 1.0, idx.arrays)
+    return normal_equations(pts0, motion, lines.normal, gate * gate, 0.5, 1.0, idx.arrays)
 
 
 def main() -> None:

@@ -82,18 +82,25 @@ def test_scan_context_layout_and_exact_shift():
     assert method.relative_yaw(query, db) == pytest.approx(math.radians(-42.0))
 
 
-def test_scan_context_shifted_rows_are_the_grid_rolled_by_each_sector():
-    """Row s of the shifted query is the (rings, sectors) grid rolled by s sectors, for a grid
-    that is not square and a bit count that does not fill the last byte."""
-    cfg = BaselinesConfig(scan_context_rings=3, scan_context_sectors=7)
+@pytest.mark.parametrize("rings, sectors", [(3, 7), (8, 60), (1, 63), (5, 1), (2, 100)])
+def test_scan_context_shifted_rows_are_the_grid_rolled_by_each_sector(rings: int, sectors: int) -> None:
+    """Row s of the shifted query is the (rings, sectors) grid rolled by s sectors: grids that
+    are not square, bit counts that do not fill the last byte, the default 8 x 60, the most
+    sectors a ring word holds (63) and more (100, numpy's gather)."""
+    cfg = BaselinesConfig(scan_context_rings=rings, scan_context_sectors=sectors)
     rng = np.random.default_rng(5)
-    grid = rng.integers(0, 2, (3, 7)).astype(np.uint8)
-    rows = scan_context.shifted(np.packbits(grid.ravel()), cfg)
-    assert rows.shape == (7, 3)  # 21 bits -> 3 bytes
-    for s in range(7):
-        bits = np.unpackbits(rows[s])
-        assert np.array_equal(bits[:21].reshape(3, 7), np.roll(grid, s, axis=1)), s
-        assert not bits[21:].any()
+    n = rings * sectors
+    grids = rng.integers(0, 2, (4, rings, sectors)).astype(np.uint8)
+    queries = np.stack([np.packbits(g.ravel()) for g in grids])
+    many = scan_context.shifted(queries, cfg)
+    assert many.shape == (4, sectors, (n + 7) // 8)
+    for k, grid in enumerate(grids):
+        one = scan_context.shifted(queries[k], cfg)
+        assert np.array_equal(one, many[k])
+        for s in range(sectors):
+            bits = np.unpackbits(one[s])
+            assert np.array_equal(bits[:n].reshape(rings, sectors), np.roll(grid, s, axis=1)), s
+            assert not bits[n:].any()
 
 
 def test_scan_context_of_a_quarter_turned_site():
@@ -146,6 +153,22 @@ def test_brisk_turned_in_one_pass_is_each_angle_encoded_alone():
     assert np.array_equal(rows[0], rows[3]) and not np.array_equal(rows[0], rows[2])
     empty, none = brisk.encode_turned(img, centre, 0.1, 12.0, ())
     assert empty.shape == (0, 64) and none == ()
+
+
+def test_brisk_turned_pixels_are_each_angle_turned_alone():
+    """The stacked product of every angle gives, bit for bit, the pattern turned by one
+    ``pts @ R`` per angle (the product the per-angle code computed), at any angle."""
+    pts = brisk._pattern()[0]
+    rng = np.random.default_rng(5)
+    centre = np.array([374.6, 375.2])
+    for _ in range(50):
+        angles = tuple(rng.uniform(-7.0, 7.0, rng.integers(1, 30)))
+        got = brisk.turned_pixels(centre, 29.4, angles)
+        for k, a in enumerate(angles):
+            xy = pts @ np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
+            ref = np.column_stack((centre[0] - xy[:, 1] * 29.4, centre[1] + xy[:, 0] * 29.4))
+            assert np.array_equal(got[k], ref)
+    assert brisk.turned_pixels(centre, 29.4, ()).shape == (0, 60, 2)
 
 
 def test_brisk_on_a_site():

@@ -69,11 +69,30 @@ def test_points_far_away_or_not_finite_pair_with_nothing() -> None:
     assert (CellIndex.build(np.zeros((0, 2))).nearest(np.array([[0.0, 0.0]]), 3.0) == -1).all()
 
 
-def test_a_gate_wider_than_a_cell_scans_more_rings() -> None:
+def test_a_gate_wider_than_a_cell_reaches_every_cell_it_covers() -> None:
     idx = CellIndex.build(np.array([[0.0, 0.0], [20.0, 0.0]]), cell=1.0)
-    assert idx.rings(0.5) == 1 and idx.rings(7.5) == 8
     assert idx.nearest(np.array([[7.2, 0.2]]), 7.5).tolist() == [0]
     assert idx.nearest(np.array([[7.2, 0.2]]), 7.0).tolist() == [-1]
+
+
+def test_samples_on_cell_edges_just_inside_the_gate_are_found() -> None:
+    """The searched cells are those the gate's square meets: a sample on a cell's edge, a hair
+    inside the gate on either side and either axis, is still the one found (as brute force)."""
+    rng = np.random.default_rng(11)
+    for cell in (3.0, 1.0, 0.7):
+        xy = np.floor(rng.uniform(-20, 20, (400, 2)) / cell) * cell  # on the cell corners
+        idx = CellIndex.build(xy, cell=cell)
+        for _ in range(200):
+            s = xy[rng.integers(0, len(xy))]
+            gate = float(rng.choice([0.5, 1.0, 2.5, 3.0]))
+            for axis in (0, 1):
+                for sign in (-1.0, 1.0):
+                    p = s.copy()
+                    p[axis] += sign * np.nextafter(gate, 0.0)
+                    d2 = ((xy - p) ** 2).sum(axis=1)
+                    inside = np.flatnonzero(d2 < gate * gate)
+                    want = int(inside[d2[inside] == d2[inside].min()].min()) if len(inside) else -1
+                    assert idx.nearest(p[None], gate).tolist() == [want]
 
 
 def _motion(delta: np.ndarray, centre: np.ndarray) -> tuple[float, ...]:
@@ -88,9 +107,7 @@ def test_normal_equations_and_residuals_are_the_numpy_sums() -> None:
     idx = CellIndex.build(xy)
     pts0 = xy[rng.integers(0, 300, 120)] + rng.normal(0, 1.5, (120, 2))
     delta, centre, gate, robust, weight = np.array([0.4, -0.3, 0.02]), np.array([3.0, -2.0]), 2.5, 0.5, 0.7
-    H, g, k = normal_equations(
-        pts0, _motion(delta, centre), normal, gate**2, idx.rings(gate), robust, weight, idx.arrays
-    )
+    H, g, k = normal_equations(pts0, _motion(delta, centre), normal, gate**2, robust, weight, idx.arrays)
     # The same terms in numpy, from the same pairs.
     c, s = math.cos(delta[2]), math.sin(delta[2])
     d = pts0 - centre
@@ -105,7 +122,7 @@ def test_normal_equations_and_residuals_are_the_numpy_sums() -> None:
     assert k == hit.sum() > 20
     np.testing.assert_allclose(H, (J * w[:, None]).T @ J, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(g, (J * w[:, None]).T @ r, rtol=1e-12, atol=1e-12)
-    k2, ss = residuals(pts0, _motion(delta, centre), normal, gate**2, idx.rings(gate), idx.arrays)
+    k2, ss = residuals(pts0, _motion(delta, centre), normal, gate**2, idx.arrays)
     assert k2 == k
     np.testing.assert_allclose(ss, np.sum(r**2), rtol=1e-12)
 
@@ -116,7 +133,7 @@ def test_near_counts_are_the_trees() -> None:
     idx = CellIndex.build(xy)
     pts = rng.uniform(-30, 30, (60, 2))
     poses = np.column_stack((rng.uniform(-40, 40, (7, 2)), rng.uniform(-np.pi, np.pi, 7)))
-    got = near_counts(pts, poses, 3.0**2, idx.rings(3.0), idx.arrays)
+    got = near_counts(pts, poses, 3.0**2, idx.arrays)
     tree = cKDTree(xy)
     for (x, y, yaw), count in zip(poses, got, strict=True):
         c, s = math.cos(yaw), math.sin(yaw)

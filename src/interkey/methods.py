@@ -126,9 +126,10 @@ class DescriptorMethod(Protocol):
         ...
 
     def variants(self, query: np.ndarray) -> np.ndarray:
-        """(V, nbytes) uint8: the descriptors whose smallest plain Hamming distance to a database
-        row is the method's distance (the query itself; Scan Context: its V sector shifts), so
-        that the matcher compares all of them in one pass."""
+        """(K, V, nbytes) uint8 for (K, nbytes) query rows: per row, the descriptors whose
+        smallest plain Hamming distance to a database row is the method's distance (the row
+        itself; Scan Context: its V sector shifts), so that the matcher compares all of them in
+        one pass."""
         ...
 
     def variant_yaw(self, variant: int) -> float:
@@ -155,7 +156,7 @@ class _Base:
         return 0.0
 
     def variants(self, query: np.ndarray) -> np.ndarray:
-        return np.asarray(query, dtype=np.uint8).reshape(1, -1)
+        return np.asarray(query, dtype=np.uint8).reshape(-1, 1, self.nbytes)
 
     def variant_yaw(self, variant: int) -> float:
         return 0.0
@@ -220,7 +221,8 @@ class ScanContextMethod(_Base):
         return scan_context.shift_to_yaw(int(np.argmin(d)), self.cfg.baselines)
 
     def variants(self, query: np.ndarray) -> np.ndarray:
-        return scan_context.shifted(query, self.cfg.baselines)
+        rows = np.asarray(query, dtype=np.uint8).reshape(-1, self.nbytes)
+        return scan_context.shifted(rows, self.cfg.baselines)
 
     def variant_yaw(self, variant: int) -> float:
         return scan_context.shift_to_yaw(variant, self.cfg.baselines)

@@ -92,6 +92,24 @@ def _own_orientation(val: np.ndarray) -> float:
     return math.atan2(g[1], g[0])
 
 
+def turned_pixels(centre_rc: np.ndarray, scale: float, angles: tuple[float, ...]) -> np.ndarray:
+    """The pattern's 60 points turned by each of ``angles`` (radians, counter-clockwise) about
+    ``centre_rc`` (2,) continuous (row, col) pixels, ``scale`` pixels per pattern unit: (A, 60, 2)
+    (row, col).
+
+    One stacked product for all the angles: numpy's matmul runs the same BLAS product per
+    (60, 2) x (2, 2) slice as ``pts @ R`` does alone, so the bits are those of one call per angle
+    (an elementwise formula would not reproduce the product's fused multiply-adds)."""
+    pts = _pattern()[0]
+    cos_sin = np.array([(math.cos(a), math.sin(a)) for a in angles]).reshape(-1, 2)
+    turns = np.empty((len(cos_sin), 2, 2))
+    turns[:, 0, 0] = turns[:, 1, 1] = cos_sin[:, 0]
+    turns[:, 0, 1] = cos_sin[:, 1]
+    turns[:, 1, 0] = -cos_sin[:, 1]
+    xy = np.matmul(pts, turns)  # (A, 60, 2): x right, y up
+    return np.stack((centre_rc[0] - xy[..., 1] * scale, centre_rc[1] + xy[..., 0] * scale), axis=-1)
+
+
 def encode_turned(
     image: np.ndarray,
     centre: np.ndarray,
@@ -122,12 +140,9 @@ def encode_turned(
     angles = tuple(own if a is None else float(a) for a in alphas)
     if not angles:
         return np.zeros((0, NBYTES), np.uint8), ()
-    turned = []
-    for alpha in angles:
-        ca, sa = math.cos(alpha), math.sin(alpha)
-        turned.append(rows_cols(pts @ np.array([[ca, sa], [-sa, ca]])))
+    rc = turned_pixels(c, scale, angles).reshape(-1, 2)
     n = len(pts)
-    val = _smoothed(integral, np.concatenate(turned), np.tile(sigma, len(angles)), m).reshape(-1, n)
+    val = _smoothed(integral, rc, np.tile(sigma, len(angles)), m).reshape(-1, n)
     bits = val[:, short[:, 1]] > val[:, short[:, 0]]
     return np.packbits(bits, axis=1, bitorder="big"), angles
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 from ..config import BaselinesConfig
@@ -93,11 +94,65 @@ def describe_mitigated(
 
 
 def shifted(query: np.ndarray, cfg: BaselinesConfig) -> np.ndarray:
-    """(N_s, nbytes) uint8: row s is ``np.roll(q, s, axis=sectors)``, so that
-    H(row s, d) = H(q, roll_s(d)) (module docstring)."""
+    """(N_s, nbytes) uint8 for one (nbytes,) query, (K, N_s, nbytes) for (K, nbytes) queries:
+    row s is ``np.roll(q, s, axis=sectors)``, so that H(row s, d) = H(q, roll_s(d)) (module
+    docstring)."""
     rings, sectors = cfg.scan_context_rings, cfg.scan_context_sectors
-    q = np.unpackbits(np.asarray(query, dtype=np.uint8), bitorder="big")[: rings * sectors]
-    return np.packbits(q[_roll_index(rings, sectors)], axis=1, bitorder="big")
+    q = np.ascontiguousarray(np.asarray(query, dtype=np.uint8))
+    many = q.reshape(-1, q.shape[-1])
+    if sectors <= _WORD_SECTORS:
+        out = np.zeros((len(many), sectors, many.shape[1]), dtype=np.uint8)
+        _rotated_rings(many, rings, sectors, out)
+    else:
+        bits = np.unpackbits(many, axis=1, bitorder="big")[:, : rings * sectors]
+        rolled = np.take(bits, _roll_index(rings, sectors), axis=1)  # (K, N_s, rings * sectors)
+        out = np.packbits(rolled, axis=-1, bitorder="big")
+    return out if q.ndim == 2 else out[0]
+
+
+_WORD_SECTORS = 63
+"""Up to this many sectors a ring is one 64-bit word, turned by a rotation
+(:func:`_rotated_rings`); more sectors go through numpy's gather of the unpacked bits."""
+
+
+@numba.njit(cache=True)
+def _rotated_rings(q: np.ndarray, rings: int, sectors: int, out: np.ndarray) -> None:  # pragma: no cover
+    """Fill ``out`` (K, sectors, nbytes) uint8, zeroed, with every sector shift of each row of
+    ``q`` (K, nbytes): ring r's bits read as one integer (sector 0 its highest bit), rolled by s
+    sectors as ``np.roll`` does (a right rotation of that integer), written back big-endian with
+    the unused tail bits 0, as ``np.packbits`` leaves them."""
+    n = np.uint64(sectors)
+    full = (np.uint64(1) << n) - np.uint64(1)
+    half = sectors // 2
+    word = np.zeros(rings, dtype=np.uint64)
+    for k in range(q.shape[0]):
+        for r in range(rings):
+            x = np.uint64(0)
+            for j in range(sectors):
+                p = r * sectors + j
+                x = (x << np.uint64(1)) | np.uint64((q[k, p >> 3] >> (7 - (p & 7))) & 1)
+            word[r] = x
+        for s in range(sectors):
+            acc = np.uint64(0)  # bits not yet written, at most 7 + 32 of them
+            held = 0
+            byte = 0
+            for r in range(rings):
+                x = word[r]
+                if s:
+                    x = ((x >> np.uint64(s)) | (x << (n - np.uint64(s)))) & full
+                # Two pieces, so that the held bits never exceed the 64 of the word.
+                for width, piece in (
+                    (sectors - half, x >> np.uint64(half)),
+                    (half, x & ((np.uint64(1) << np.uint64(half)) - np.uint64(1))),
+                ):
+                    acc = (acc << np.uint64(width)) | piece
+                    held += width
+                    while held >= 8:
+                        held -= 8
+                        out[k, s, byte] = np.uint8((acc >> np.uint64(held)) & np.uint64(0xFF))
+                        byte += 1
+            if held:
+                out[k, s, byte] = np.uint8((acc << np.uint64(8 - held)) & np.uint64(0xFF))
 
 
 @lru_cache(maxsize=8)

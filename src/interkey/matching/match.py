@@ -242,12 +242,12 @@ class Matcher:
             raise InterkeyError(
                 f"query has shape {q.shape}, the database descriptors have {self.db.nbytes} bytes"
             )
-        variants = [self.method.variants(row) for row in q]
-        per = len(variants[0])
+        variants = self.method.variants(q)  # (K, V, nbytes)
+        per = variants.shape[1]
         rows = self._rows_near(prior_xy, prior_radius_m)
         if self._ring_key:
             rows = self._preselect(q, rows)
-        flat = np.concatenate(variants)
+        flat = variants.reshape(-1, q.shape[1])
         k = top_n * self.keypoints_per_intersection if distinct else top_n
         if fill and not distinct:
             k = max(k, fill * self.keypoints_per_intersection)

@@ -82,7 +82,7 @@ def rough_fits(scan: ScanPoints, geometry: MapGeometry, poses: list[SE2], gate_m
     for pts, lines in ((few.road, geometry.roads), (few.building, geometry.buildings)):
         if len(pts) and len(lines):
             idx = lines.index
-            near += near_counts(np.asarray(pts, np.float64), xyyaw, gate_m**2, idx.rings(gate_m), idx.arrays)
+            near += near_counts(np.asarray(pts, np.float64), xyyaw, gate_m**2, idx.arrays)
     return near / total
 
 

@@ -238,6 +238,15 @@ def _cast_kernel(
     done = np.zeros(nb, dtype=np.bool_)
     depth = np.zeros(nb, dtype=np.float64)
     mask = TILE_CELLS - 1
+    # The tiles' layers are read flat at one offset per cell (one index computation for all of
+    # them, unsigned: no negative-index handling), the slot looked up only when the tile changes.
+    gflat = ground.reshape(-1)
+    amf = a_mat.reshape(-1)
+    bmf = b_mat.reshape(-1)
+    abf = a_bot.reshape(-1)
+    atf = a_top.reshape(-1)
+    bbf = b_bot.reshape(-1)
+    btf = b_top.reshape(-1)
     for c in range(az.shape[0]):
         a = yaw + az[c]
         dx = math.cos(a)
@@ -260,6 +269,9 @@ def _cast_kernel(
         tmx = ((ix + 1 - px) if dx > 0 else (px - ix)) * tdx if dx != 0.0 else inf
         tmy = ((iy + 1 - py) if dy > 0 else (py - iy)) * tdy if dy != 0.0 else inf
         t0 = 0.0
+        cur_tx = -(1 << 40)
+        cur_ty = -(1 << 40)
+        base = -1
         while remaining > 0:
             t1 = min(tmx, tmy)
             r0 = t0 * CELL_M
@@ -269,14 +281,20 @@ def _cast_kernel(
             bm = 0
             tx = ix >> TILE_SHIFT
             ty = iy >> TILE_SHIFT
-            if 0 <= tx < nx and 0 <= ty < ny:
-                s = slot_of[ty, tx]
-                if s >= 0:
-                    lx = ix & mask
-                    ly = iy & mask
-                    g = ground[s, ly, lx]
-                    am = a_mat[s, ly, lx]
-                    bm = b_mat[s, ly, lx]
+            if tx != cur_tx or ty != cur_ty:
+                cur_tx = tx
+                cur_ty = ty
+                base = -1
+                if 0 <= tx < nx and 0 <= ty < ny:
+                    s = slot_of[ty, tx]
+                    if s >= 0:
+                        base = s * (TILE_CELLS * TILE_CELLS)
+            f = np.uint64(0)
+            if base >= 0:
+                f = np.uint64(base + ((iy & mask) << TILE_SHIFT) + (ix & mask))
+                g = gflat[f]
+                am = amf[f]
+                bm = bmf[f]
             gz = g_height[g]
             # Ground: only the lowest flying beam can reach it first (beams are sorted by
             # elevation, so a higher one is above it at every range).
@@ -309,11 +327,11 @@ def _cast_kernel(
                 z_lo = inf
                 z_hi = -inf
                 if am != 0:
-                    z_lo = a_bot[s, ly, lx] * 0.01
-                    z_hi = a_top[s, ly, lx] * 0.01
+                    z_lo = abf[f] * 0.01
+                    z_hi = atf[f] * 0.01
                 if bm != 0:
-                    z_lo = min(z_lo, b_bot[s, ly, lx] * 0.01)
-                    z_hi = max(z_hi, b_top[s, ly, lx] * 0.01)
+                    z_lo = min(z_lo, bbf[f] * 0.01)
+                    z_hi = max(z_hi, btf[f] * 0.01)
                 j0 = lo
                 j1 = hi + 1
                 while j0 < j1:
@@ -336,14 +354,14 @@ def _cast_kernel(
                             mat = am
                             if mat == 0:
                                 continue
-                            zb = a_bot[s, ly, lx] * 0.01
-                            zt = a_top[s, ly, lx] * 0.01
+                            zb = abf[f] * 0.01
+                            zt = atf[f] * 0.01
                         else:
                             mat = bm
                             if mat == 0:
                                 continue
-                            zb = b_bot[s, ly, lx] * 0.01
-                            zt = b_top[s, ly, lx] * 0.01
+                            zb = bbf[f] * 0.01
+                            zt = btf[f] * 0.01
                         # Ranges where the beam is inside [zb, zt], clipped to this cell.
                         if t == 0.0:
                             if h < zb or h > zt:

@@ -22,13 +22,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
 
 CELL_M = 3.0
-"""Side of the cells, metres: the registration's widest gate (``register.max_distance_m``, 3 m),
-so a query scans the 3 x 3 cells around its point; a wider gate scans more rings of cells."""
+"""Side of the cells, metres: the registration's widest gate (``register.max_distance_m``, 3 m).
+A query scans the cells that the square of half-side gate around its point meets: 2 x 2 to 3 x 3
+at that gate, and mostly 1 or 2 at the last, 1 m (smaller cells measured no faster,
+``benchmarks/bench_nearest``: more keys to search outweigh the fewer samples)."""
 
 
 @dataclass(frozen=True)
@@ -38,7 +41,9 @@ class CellIndex:
     * ``origin`` (2,) the corner of cell (0, 0); cell (i, j) covers ``origin + [i, i+1) x [j, j+1)``
       times ``cell``; ``shape`` (nx, ny) the cells spanned.
     * ``keys`` (C,) int64 the occupied cells, ``i * ny + j``, increasing; ``starts`` (C + 1,) int64:
-      the samples of cell ``keys[k]`` are ``order[starts[k]:starts[k + 1]]``, increasing indices."""
+      the samples of cell ``keys[k]`` are ``order[starts[k]:starts[k + 1]]``, increasing indices.
+    * ``columns`` (nx + 1,) int64: the occupied cells of column i are ``keys[columns[i]:columns[i +
+      1]]``, so that a query searches the keys of its few columns, not all of them."""
 
     xy: np.ndarray
     cell: float
@@ -47,6 +52,13 @@ class CellIndex:
     keys: np.ndarray
     starts: np.ndarray
     order: np.ndarray
+    columns: np.ndarray
+
+    @cached_property
+    def cell_xy(self) -> np.ndarray:
+        """(P, 2) float64: the samples in cell order (``xy[order]``), so that a query reads the
+        samples of a cell from consecutive memory."""
+        return np.ascontiguousarray(self.xy[self.order])
 
     @staticmethod
     def build(xy: np.ndarray, cell: float = CELL_M) -> CellIndex:
@@ -54,7 +66,8 @@ class CellIndex:
         xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
         if len(xy) == 0:
             empty = np.zeros(0, np.int64)
-            return CellIndex(xy, cell, np.zeros(2), (0, 0), empty, np.zeros(1, np.int64), empty)
+            one = np.zeros(1, np.int64)
+            return CellIndex(xy, cell, np.zeros(2), (0, 0), empty, one, empty, one)
         origin = xy.min(axis=0)
         ij = np.floor((xy - origin) / cell).astype(np.int64)
         nx, ny = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
@@ -62,11 +75,8 @@ class CellIndex:
         order = np.argsort(key, kind="stable")  # stable: increasing sample index within a cell
         keys, first = np.unique(key[order], return_index=True)
         starts = np.append(first, len(order)).astype(np.int64)
-        return CellIndex(xy, float(cell), origin, (nx, ny), keys, starts, order.astype(np.int64))
-
-    def rings(self, gate: float) -> int:
-        """Rings of cells around a point's own cell that hold every sample within ``gate``."""
-        return rings_for(gate, self.cell)
+        columns = np.searchsorted(keys, np.arange(nx + 1, dtype=np.int64) * ny).astype(np.int64)
+        return CellIndex(xy, float(cell), origin, (nx, ny), keys, starts, order.astype(np.int64), columns)
 
     def nearest(self, points: np.ndarray, gate: float) -> np.ndarray:
         """(N,) int64: for each of ``points`` (N, 2) metres, the index of its nearest sample
@@ -75,7 +85,7 @@ class CellIndex:
         out = np.full(len(pts), -1, np.int64)
         if len(self.xy):
             for i in range(len(pts)):
-                out[i] = _nearest(pts[i, 0], pts[i, 1], gate * gate, self.rings(gate), self.arrays)
+                out[i] = _nearest(pts[i, 0], pts[i, 1], gate * gate, self.arrays)
         return out
 
     @property
@@ -92,14 +102,9 @@ class CellIndex:
             self.keys,
             self.starts,
             self.order,
+            self.columns,
+            self.cell_xy,
         )
-
-
-@numba.njit(cache=True)
-def rings_for(gate: float, cell: float) -> int:  # pragma: no cover - compiled
-    """Rings of cells of side ``cell`` around a point's own that hold every sample within
-    ``gate`` (at least 1): what :meth:`CellIndex.rings` and the compiled callers use."""
-    return max(1, math.ceil(gate / cell))
 
 
 @numba.njit(cache=True)
@@ -107,32 +112,37 @@ def _nearest(
     px: float,
     py: float,
     gate2: float,
-    rings: int,
     index: tuple,
 ) -> int:  # pragma: no cover - compiled
     """The index of the nearest sample to (px, py) with squared distance below ``gate2``, lowest
-    index on ties, -1 when none (also for a non-finite point); the cells within ``rings`` of the
-    point's own; ``index`` is :attr:`CellIndex.arrays`."""
-    xy, cell, ox, oy, nx, ny, keys, starts, order = index
+    index on ties, -1 when none (also for a non-finite point); the cells the gate reaches are
+    searched; ``index`` is :attr:`CellIndex.arrays`."""
+    _, cell, ox, oy, nx, ny, keys, starts, order, columns, cell_xy = index
     if not (math.isfinite(px) and math.isfinite(py)):
         return -1
-    fi = np.floor((px - ox) / cell)
-    fj = np.floor((py - oy) / cell)
-    # Far outside the samples' cells: nothing is within the gate (and the casts stay in range).
-    if fi < -rings or fi >= nx + rings or fj < -rings or fj >= ny + rings:
+    # The cells that the square of half-side gate around the point meets (a micrometre wider,
+    # so that no rounding of the bounds drops the cell of a sample just inside the gate).
+    reach = math.sqrt(gate2) + 1e-6
+    fi0 = np.floor((px - reach - ox) / cell)
+    fi1 = np.floor((px + reach - ox) / cell)
+    fj0 = np.floor((py - reach - oy) / cell)
+    fj1 = np.floor((py + reach - oy) / cell)
+    # Outside the samples' cells: nothing is within the gate (and the casts stay in range).
+    if fi1 < 0 or fi0 >= nx or fj1 < 0 or fj0 >= ny:
         return -1
-    ci, cj = int(fi), int(fj)
-    j0, j1 = max(cj - rings, 0), min(cj + rings, ny - 1)
+    i0, i1 = int(max(fi0, 0.0)), int(min(fi1, nx - 1.0))
+    j0, j1 = int(max(fj0, 0.0)), int(min(fj1, ny - 1.0))
     best, best_d2 = -1, gate2
-    for i in range(max(ci - rings, 0), min(ci + rings, nx - 1) + 1):
-        # The cells (i, j0..j1) have consecutive keys: one search finds the first occupied one.
+    for i in range(i0, i1 + 1):
+        # The cells (i, j0..j1) have consecutive keys: one search among column i's finds the
+        # first occupied one (or the next column's first, beyond ``last``).
         last = i * ny + j1
-        k = _first_at_least(keys, i * ny + j0)
+        k = _first_at_least(keys, columns[i], columns[i + 1], i * ny + j0)
         while k < keys.shape[0] and keys[k] <= last:
             for t in range(starts[k], starts[k + 1]):
                 q = order[t]
-                dx = xy[q, 0] - px
-                dy = xy[q, 1] - py
+                dx = cell_xy[t, 0] - px
+                dy = cell_xy[t, 1] - py
                 d2 = dx * dx + dy * dy
                 if d2 < best_d2 or (d2 == best_d2 and best >= 0 and q < best):
                     best, best_d2 = q, d2
@@ -141,9 +151,9 @@ def _nearest(
 
 
 @numba.njit(cache=True)
-def _first_at_least(keys: np.ndarray, key: int) -> int:  # pragma: no cover - compiled
-    """The position of the first of the increasing ``keys`` that is at least ``key``."""
-    lo, hi = 0, keys.shape[0]
+def _first_at_least(keys: np.ndarray, lo: int, hi: int, key: int) -> int:  # pragma: no cover
+    """The position of the first of the increasing ``keys[lo:hi]`` that is at least ``key``
+    (``hi`` when none is)."""
     while lo < hi:
         mid = (lo + hi) // 2
         if keys[mid] < key:
@@ -168,7 +178,6 @@ def normal_equations(
     motion: tuple,
     normal: np.ndarray,
     gate2: float,
-    rings: int,
     robust: float,
     weight: float,
     index: tuple,
@@ -186,7 +195,7 @@ def normal_equations(
     J = np.zeros(3)
     for i in range(pts0.shape[0]):
         px, py = _moved(pts0, i, motion)
-        q = _nearest(px, py, gate2, rings, index)
+        q = _nearest(px, py, gate2, index)
         if q < 0:
             continue
         nxq, nyq = normal[q, 0], normal[q, 1]
@@ -204,7 +213,7 @@ def normal_equations(
 
 @numba.njit(cache=True)
 def residuals(
-    pts0: np.ndarray, motion: tuple, normal: np.ndarray, gate2: float, rings: int, index: tuple
+    pts0: np.ndarray, motion: tuple, normal: np.ndarray, gate2: float, index: tuple
 ) -> tuple[int, float]:  # pragma: no cover - compiled
     """The points of ``pts0`` (n, 2), moved as in :func:`normal_equations`, that pair with a
     sample within the gate, and the sum of their squared point-to-line residuals (m^2)."""
@@ -213,7 +222,7 @@ def residuals(
     ss = 0.0
     for i in range(pts0.shape[0]):
         px, py = _moved(pts0, i, motion)
-        q = _nearest(px, py, gate2, rings, index)
+        q = _nearest(px, py, gate2, index)
         if q >= 0:
             r = normal[q, 0] * (px - xy[q, 0]) + normal[q, 1] * (py - xy[q, 1])
             ss += r * r
@@ -226,7 +235,6 @@ def near_counts(
     pts: np.ndarray,
     poses: np.ndarray,
     gate2: float,
-    rings: int,
     index: tuple,
 ) -> np.ndarray:  # pragma: no cover - compiled
     """(P,) int64: for each pose (x, y, yaw) of ``poses`` (P, 3), how many of ``pts`` (n, 2), moved
@@ -237,6 +245,6 @@ def near_counts(
         for i in range(pts.shape[0]):
             px = c * pts[i, 0] - s * pts[i, 1] + poses[k, 0]
             py = s * pts[i, 0] + c * pts[i, 1] + poses[k, 1]
-            if _nearest(px, py, gate2, rings, index) >= 0:
+            if _nearest(px, py, gate2, index) >= 0:
                 out[k] += 1
     return out

@@ -31,7 +31,7 @@ from ..lidar.imprint import pixels
 from ..osm.graph import drivable_graph
 from ..types import MapData
 from .filter import correction_about
-from .nearest import CellIndex, normal_equations, residuals, rings_for
+from .nearest import CellIndex, normal_equations, residuals
 
 
 @dataclass(frozen=True)
@@ -286,9 +286,7 @@ def _add_pairs(
     """Add one class's normal equations within ``gate`` to ``H`` (3, 3) and ``g`` (3,) in place
     (nothing where the class has no points or no map samples)."""
     if pts.shape[0] and index[0].shape[0]:
-        H_c, g_c, _ = normal_equations(
-            pts, motion, normal, gate * gate, rings_for(gate, index[1]), robust, weight, index
-        )
+        H_c, g_c, _ = normal_equations(pts, motion, normal, gate * gate, robust, weight, index)
         H += H_c
         g += g_c
 
@@ -318,7 +316,6 @@ def _residuals(
                 _motion(delta, centre),
                 lines.normal,
                 gate * gate,
-                lines.index.rings(gate),
                 lines.index.arrays,
             )
             n, ss = n + k, ss + s
