@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from interkey.track.nearest import CellIndex, near_counts, normal_equations, residuals
+from interkey.track.nearest import CellIndex, _nearest, near_counts, normal_equations, residuals
 
 
 def _samples(rng: np.random.Generator, n: int, spread: float) -> np.ndarray:
@@ -141,3 +141,18 @@ def test_near_counts_are_the_trees() -> None:
         dist, _ = tree.query(moved, distance_upper_bound=3.0)
         assert count == np.isfinite(dist).sum()
     assert got.sum() > 0
+
+
+def test_the_first_sample_within_the_gate_is_within_it_exactly_when_the_nearest_is() -> None:
+    """``first`` (what :func:`near_counts` asks) returns a sample within the gate wherever the
+    nearest search finds one, and -1 wherever it finds none."""
+    rng = np.random.default_rng(13)
+    xy = _samples(rng, 400, 60.0)
+    idx = CellIndex.build(xy)
+    for p in rng.uniform(-70.0, 70.0, (500, 2)):
+        for gate in (0.5, 1.0, 3.0):
+            nearest = _nearest(p[0], p[1], gate * gate, idx.arrays)
+            any_one = _nearest(p[0], p[1], gate * gate, idx.arrays, True)
+            assert (any_one >= 0) == (nearest >= 0)
+            if any_one >= 0:
+                assert ((xy[any_one] - p) ** 2).sum() < gate * gate

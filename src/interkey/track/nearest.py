@@ -113,10 +113,12 @@ def _nearest(
     py: float,
     gate2: float,
     index: tuple,
+    first: bool = False,
 ) -> int:  # pragma: no cover - compiled
     """The index of the nearest sample to (px, py) with squared distance below ``gate2``, lowest
     index on ties, -1 when none (also for a non-finite point); the cells the gate reaches are
-    searched; ``index`` is :attr:`CellIndex.arrays`."""
+    searched; ``index`` is :attr:`CellIndex.arrays`. With ``first``, the first sample met within
+    the gate, whichever it is (for callers that only ask whether there is one)."""
     _, cell, ox, oy, nx, ny, keys, starts, order, columns, cell_xy = index
     if not (math.isfinite(px) and math.isfinite(py)):
         return -1
@@ -144,6 +146,8 @@ def _nearest(
                 dx = cell_xy[t, 0] - px
                 dy = cell_xy[t, 1] - py
                 d2 = dx * dx + dy * dy
+                if first and d2 < gate2:
+                    return q
                 if d2 < best_d2 or (d2 == best_d2 and best >= 0 and q < best):
                     best, best_d2 = q, d2
             k += 1
@@ -245,6 +249,6 @@ def near_counts(
         for i in range(pts.shape[0]):
             px = c * pts[i, 0] - s * pts[i, 1] + poses[k, 0]
             py = s * pts[i, 0] + c * pts[i, 1] + poses[k, 1]
-            if _nearest(px, py, gate2, index) >= 0:
+            if _nearest(px, py, gate2, index, True) >= 0:
                 out[k] += 1
     return out
