@@ -104,6 +104,90 @@ def test_rows_and_representatives_are_the_full_features():
     assert len(np.unique(cell[first], axis=0)) == len(first)
 
 
+def beam_scan(screen_x: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An HDL-64-like sweep (one beam per range-image row, one shot per azimuth bin, at the bin
+    centres) of a wall at x = 10 m (|azimuth| < 30 degrees) over a flat ground 1.73 m below; with
+    ``screen_x``, a see-through screen at that x in front of the wall, hit by every other
+    azimuth bin. Returns (N, 4) points, (N,) kinds (0 ground, 1 wall, 2 screen) and (N,) rows."""
+    rows = np.arange(3, 68)
+    el = np.radians(ft.BEAM_TOP_DEG - (rows + 0.5) * ft.BEAM_ROW_DEG)
+    cols = np.arange(ft.BEAM_COLUMNS)
+    az = (cols + 0.5) / ft.BEAM_COLUMNS * 2 * np.pi - np.pi
+    E, A = np.meshgrid(el, az, indexing="ij")
+    R, J = np.meshgrid(rows, cols, indexing="ij")
+    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1)
+    t_ground = np.where(d[..., 2] < 0, -1.73 / np.minimum(d[..., 2], -1e-9), np.inf)
+    on_wall = np.abs(A) < np.radians(30)
+    t_wall = np.where(on_wall, 10.0 / d[..., 0], np.inf)
+    t, kind = np.minimum(t_ground, t_wall), np.where(t_wall < t_ground, 1, 0)
+    if screen_x is not None:
+        t_screen = np.where(on_wall & (J % 2 == 0), screen_x / d[..., 0], np.inf)
+        kind = np.where(t_screen < t, 2, kind)
+        t = np.minimum(t, t_screen)
+    keep = np.isfinite(t) & (t < 80)
+    pts = d[keep] * t[keep][:, None]
+    pts = np.column_stack([pts, np.full(len(pts), 0.3)]).astype(np.float32)
+    return pts, kind[keep], R[keep]
+
+
+def test_beam_features_tell_an_opaque_wall_from_a_screen():
+    pts, kind, rows = beam_scan()
+    f = ft.scan_features(pts)
+    assert np.array_equal(f[:, COL["beam_valid"] :], ft.beam_features(pts))
+    inner = (kind == 1) & (rows > 5) & (rows < 28) & (np.abs(np.arctan2(pts[:, 1], pts[:, 0])) < 0.4)
+    wall_f = f[inner]
+    assert len(wall_f) > 1000
+    # An opaque plane: every neighbour pixel has a return, none far behind or in front.
+    assert np.all(wall_f[:, COL["beam_valid"]] == 1.0)
+    assert np.all(wall_f[:, COL["beam_behind"]] == 0) and np.all(wall_f[:, COL["beam_front"]] == 0)
+    assert np.all(wall_f[:, COL["beam_roughness"]] < 0.01)
+    assert np.all(wall_f[:, COL["beam_curvature_1"]] < 1e-3)
+    # The beams above and below meet the wall at the same horizontal range.
+    assert np.all(np.abs(wall_f[:, COL["beam_rho_up"]]) < 1e-3)
+    assert np.all(np.abs(wall_f[:, COL["beam_rho_down"]]) < 1e-3)
+    # On the ground the beam above lands farther out.
+    ground = (kind == 0) & (np.hypot(pts[:, 0], pts[:, 1]) < 8) & (rows > 40) & (rows < 60)
+    assert np.all(f[ground, COL["beam_rho_up"]] > 0.05) and np.all(f[ground, COL["beam_rho_down"]] > 0.05)
+    # A screen hit by every other column: of its 24 neighbours, the 10 in the odd columns (+-1)
+    # see the wall 5 m behind it.
+    pts, kind, rows = beam_scan(screen_x=5.0)
+    f = ft.scan_features(pts)
+    scr = (kind == 2) & (rows > 5) & (rows < 45) & (np.abs(np.arctan2(pts[:, 1], pts[:, 0])) < 0.4)
+    assert scr.sum() > 500
+    np.testing.assert_allclose(f[scr, COL["beam_behind"]], 10 / 24, atol=1e-6)
+    # Where both its row neighbours see the wall (above row 30; lower, the ground in front of
+    # it), the range jumps by twice the screen's: a second difference of 2, clipped to 1.
+    assert np.all(f[scr & (rows < 30), COL["beam_curvature_1"]] == 1.0)
+
+
+def test_remission_spread_of_a_voxel():
+    rng = np.random.default_rng(2)
+    # One 0.5 m voxel of the grid (edges at -EXTENT_M + 0.5 k: 0.1 .. 0.6 m) with remission 0 and 1
+    # alternating, another with a constant remission; a ground plane around them.
+    a = rng.uniform(0.15, 0.55, size=(400, 3))
+    b = rng.uniform(0.15, 0.55, size=(400, 3)) + np.array([2.0, 0.0, 0.0])
+    alternating = np.column_stack([a, np.arange(400) % 2])
+    inside = np.concatenate([alternating, np.column_stack([b, np.full(400, 0.4)])])
+    pts = np.concatenate([plane(), inside.astype(np.float32)])
+    f = ft.scan_features(pts)[20000:]
+    np.testing.assert_allclose(f[:400, COL["remission_sd_05"]], 0.5, atol=1e-6)
+    np.testing.assert_allclose(f[400:, COL["remission_sd_05"]], 0.0, atol=1e-6)
+
+
+def test_context_vote_follows_the_neighbourhood():
+    from interkey.segment.model import context_index
+
+    # Three fine voxels in one 1.5 m context voxel, one alone in another (the grid's edges lie at
+    # -EXTENT_M + 1.5 k: ..., -0.4, 1.1, ...).
+    xyz = np.array([[0.0, 0.0, 0.0], [0.3, 0.2, 0.1], [0.5, 0.5, 0.5], [5.0, 5.0, 0.0]])
+    scores = np.array([[0.0, 3.0], [0.0, 3.0], [0.5, 0.0], [0.5, 0.0]])
+    weight = np.array([10, 10, 1, 1])
+    assert context_index(scores, xyz, weight, mix=0.0).tolist() == [1, 1, 0, 0]
+    assert context_index(scores, xyz, weight).tolist() == [1, 1, 1, 0]
+    # With the outvoted voxel heavier than the others, its own class holds.
+    assert context_index(scores, xyz, np.array([1, 1, 1000, 1])).tolist() == [1, 1, 0, 0]
+
+
 def test_closed_form_shape_equals_eigh():
     rng = np.random.default_rng(5)
     for k in range(300):

@@ -23,6 +23,16 @@ costs about 15 ms on one core. The features (:data:`FEATURE_NAMES`, in column or
 * per voxel (0.5 m, 1.5 m and 3 m): log point count, linearity, planarity, scatter (eigenvalue shares
   of the covariance), verticality (1 - |n_z| of the normal: 0 on flat ground, 1 on a wall) and
   the principal direction's |z| (1 along a pole or trunk).
+* ``remission_sd_05``, ``remission_sd_15`` -- the remission's standard deviation over the point's
+  0.5 m and 1.5 m voxels (leaves and bark scatter it, a painted wall or asphalt much less).
+* ``beam_*`` -- the point among its neighbours in the scan's range image (:func:`beam_features`;
+  rows of :data:`BEAM_ROW_DEG` elevation, :data:`BEAM_COLUMNS` azimuth bins, each pixel holding
+  its nearest point): what a wall and a tree look like to the beams. A wall is opaque and smooth,
+  a crown lets beams through and scatters their ranges. The share of the 24 neighbouring
+  pixels that have a return, the shares of those returns more than 0.3 m + 3 % beyond and before
+  the point, the median relative range difference to them, the relative second difference of
+  range along the beam's row at 1 and 3 pixels, and the change of horizontal range to the beams
+  above and below (0 on a wall, growing with range on the ground).
 
 Bad input does not crash: a scan without a remission column gets zeros, a scan of a few points or
 with no ground visible still gets features (with a ``logging`` warning); non-finite points get
@@ -86,11 +96,37 @@ FEATURE_NAMES: tuple[str, ...] = (
     "col_max_h_2m",
     *(f"{name}_{int(v * 10):02d}" for v in VOXELS_M for name in
       ("count", "linearity", "planarity", "scatter", "verticality", "principal_z")),
+    *(f"remission_sd_{int(v * 10):02d}" for v in VOXELS_M[:2]),
+    "beam_valid", "beam_behind", "beam_front", "beam_roughness",
+    "beam_curvature_1", "beam_curvature_3", "beam_rho_up", "beam_rho_down",
 )  # fmt: skip
 """Names of the columns of :func:`scan_features`; the model file stores them and refuses others."""
 
 _POINT_COLUMNS = 13
 """Columns before the voxel features."""
+
+_REMISSION_SD_LEVELS = 2
+"""Shape voxels (the first ones of :data:`VOXELS_M`) whose remission spread is a feature."""
+
+BEAM_ROW_DEG = 0.4
+"""Elevation bin of the range image, degrees: about the spacing of a Velodyne HDL-64E's beams
+(0.33-0.5 degrees), so that neighbouring rows are neighbouring beams."""
+
+BEAM_TOP_DEG = 3.0
+"""Elevation of the range image's first row, degrees (the HDL-64E's top beam is at +2)."""
+
+BEAM_ROWS = 75
+"""Rows of the range image (+3 to -27 degrees); lower beams go to the last row."""
+
+BEAM_COLUMNS = 2048
+"""Azimuth bins of the range image (0.18 degrees; an HDL-64E at 10 Hz fires about 2000 times
+per turn and beam)."""
+
+BEAM_WINDOW = 2
+"""Half side of the range-image neighbourhood, pixels (5 x 5, the point's own pixel left out)."""
+
+BEAM_NAMES = 8
+"""Columns of the range-image features (the last of :data:`FEATURE_NAMES`)."""
 
 
 def scan_features(points: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
@@ -133,6 +169,25 @@ def representatives(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pts = np.column_stack([pts, np.zeros(len(pts), np.float32)])
     first, inverse, _, _, _ = _fine_voxels(pts, EXTENT_M)
     return first, inverse
+
+
+def context_ids(xyz: np.ndarray, edge: float) -> tuple[np.ndarray, int]:
+    """``(ids, n)``: (M,) int64 id (0..n-1) of the ``edge`` voxel (metres, frame L, grid from
+    -:data:`EXTENT_M`) of each of (M, 3) points; non-finite points go to voxel of the origin."""
+    pts = np.where(np.isfinite(xyz), xyz, 0.0).astype(np.float32)
+    return _voxel_ids(np.ascontiguousarray(pts), edge, EXTENT_M)
+
+
+@nb.njit(cache=True)
+def _voxel_ids(pts, edge, extent):  # pragma: no cover - numba
+    g = int(2 * extent / edge + 0.5) + 1
+    keys = np.empty(len(pts), dtype=np.int64)
+    for k in range(len(pts)):
+        i = _cell(pts[k, 0], edge, extent, g)
+        j = _cell(pts[k, 1], edge, extent, g)
+        m = _cell(pts[k, 2], edge, extent, g)
+        keys[k] = (i * g + j) * g + m
+    return _dense_ids(keys)
 
 
 def _grid_args() -> tuple[float, int, float, np.ndarray, float]:
@@ -292,8 +347,8 @@ def _dense_ids(keys):  # pragma: no cover - numba
 @nb.njit(cache=True)
 def _fine_voxels(pts, extent):  # pragma: no cover - numba
     """The fine voxels (edge :data:`REPRESENTATIVE_M`) of (N, 4) points: (V,) first point of each,
-    (N,) voxel of each point, (V, 11) float64 moments (count; sums of x, y, z; of xx, xy, xz, yy,
-    yz, zz; of remission), (V, 3) int64 cell of each, and the cells per axis."""
+    (N,) voxel of each point, (V, 12) float64 moments (count; sums of x, y, z; of xx, xy, xz, yy,
+    yz, zz; of remission and of its square), (V, 3) int64 cell of each, and the cells per axis."""
     n = len(pts)
     size = REPRESENTATIVE_M
     g = int(2 * extent / size + 0.5) + 1
@@ -305,7 +360,7 @@ def _fine_voxels(pts, extent):  # pragma: no cover - numba
         keys[k] = (i * g + j) * g + m
     inverse, v = _dense_ids(keys)
     first = np.full(v, -1, dtype=np.int64)
-    mom = np.zeros((v, 11))
+    mom = np.zeros((v, 12))
     for k in range(n):
         s = inverse[k]
         if first[s] < 0:
@@ -322,6 +377,8 @@ def _fine_voxels(pts, extent):  # pragma: no cover - numba
         mom[s, 8] += y * z
         mom[s, 9] += z * z
         mom[s, 10] += pts[k, 3]
+        rem = np.float64(pts[k, 3])  # float() of a float32 stays float32 in numba
+        mom[s, 11] += rem * rem
     cells = np.empty((v, 3), dtype=np.int64)
     for s in range(v):
         key = keys[first[s]]
@@ -382,22 +439,25 @@ def _shape(c00, c01, c02, c11, c12, c22):  # pragma: no cover - numba
 @nb.njit(cache=True)
 def _shape_voxels(fine_mom, fine_cells, g, f):  # pragma: no cover - numba
     """Voxels of ``f`` fine voxels per edge: (V0,) voxel of each fine voxel, (W, 6) float32 [log
-    point count, the five :func:`_shape` values; -1 under 3 points] and (W,) mean remission."""
+    point count, the five :func:`_shape` values; -1 under 3 points], (W,) mean remission and (W,)
+    its standard deviation."""
     v0 = len(fine_mom)
     keys = np.empty(v0, dtype=np.int64)
     for s in range(v0):
         keys[s] = ((fine_cells[s, 0] // f) * g + fine_cells[s, 1] // f) * g + fine_cells[s, 2] // f
     ids, w = _dense_ids(keys)
-    mom = np.zeros((w, 11))
+    mom = np.zeros((w, 12))
     for s in range(v0):
-        for q in range(11):
+        for q in range(12):
             mom[ids[s], q] += fine_mom[s, q]
     feat = np.full((w, 6), -1.0, dtype=np.float32)
     rem = np.empty(w, dtype=np.float32)
+    rem_sd = np.empty(w, dtype=np.float32)
     for s in range(w):
         cnt = mom[s, 0]
         feat[s, 0] = np.log1p(cnt)
         rem[s] = mom[s, 10] / cnt
+        rem_sd[s] = np.sqrt(max(mom[s, 11] / cnt - (mom[s, 10] / cnt) ** 2, 0.0))
         if cnt < 3:
             continue
         mx, my, mz = mom[s, 1] / cnt, mom[s, 2] / cnt, mom[s, 3] / cnt
@@ -407,7 +467,7 @@ def _shape_voxels(fine_mom, fine_cells, g, f):  # pragma: no cover - numba
         )  # fmt: skip
         for q in range(5):
             feat[s, 1 + q] = shape[q]
-    return ids, feat, rem
+    return ids, feat, rem, rem_sd
 
 
 @nb.njit(cache=True)
@@ -415,7 +475,8 @@ def _features(
     pts, rows, fine_of_row, fine_mom, fine_cells, g0, gcell, window, ccell, levels, extent
 ):  # pragma: no cover - numba
     n = len(pts)
-    out = np.zeros((len(rows), _POINT_COLUMNS + 6 * len(levels)), dtype=np.float32)
+    n_voxel = _POINT_COLUMNS + 6 * len(levels)
+    out = np.zeros((len(rows), n_voxel + _REMISSION_SD_LEVELS + BEAM_NAMES), dtype=np.float32)
     ground, count = _ground(pts, gcell, window, extent)
     g = ground.shape[0]
     i0 = _cell(0.0, gcell, extent, g)
@@ -471,7 +532,7 @@ def _features(
                 m = max(m, cmax[p, q])
         out[r, 12] = m
     for v in range(len(levels)):
-        ids, feat, rem = _shape_voxels(fine_mom, fine_cells, g0, levels[v])
+        ids, feat, rem, rem_sd = _shape_voxels(fine_mom, fine_cells, g0, levels[v])
         col = _POINT_COLUMNS + 6 * v
         for r in range(len(rows)):
             s = ids[fine_of_row[r]]
@@ -479,4 +540,92 @@ def _features(
                 out[r, col + q] = feat[s, q]
             if v == 0:
                 out[r, 3] = rem[s]
+            if v < _REMISSION_SD_LEVELS:
+                out[r, n_voxel + v] = rem_sd[s]
+    _beam_features(pts, rows, out[:, n_voxel + _REMISSION_SD_LEVELS :])
     return out
+
+
+def beam_features(points: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    """(R, 8) float32 range-image features (the ``beam_*`` names of :data:`FEATURE_NAMES`) of the
+    points ``rows`` of one scan's (N, 3+) points (frame L, metres; default every point)."""
+    pts = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
+    rows = np.arange(len(pts), dtype=np.int64) if rows is None else np.asarray(rows, dtype=np.int64)
+    out = np.zeros((len(rows), BEAM_NAMES), dtype=np.float32)
+    if len(pts):
+        _beam_features(pts, rows, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _beam_pixel(x, y, z):  # pragma: no cover - numba
+    """(row, column, range, horizontal range) of a point in the range image; row -1 at the
+    sensor's origin."""
+    rho = np.sqrt(x * x + y * y)
+    r = np.sqrt(rho * rho + z * z)
+    if not r > 1e-6:
+        return -1, 0, 0.0, 0.0
+    el = np.degrees(np.arctan2(z, rho))
+    i = min(max(int(np.floor((BEAM_TOP_DEG - el) / BEAM_ROW_DEG)), 0), BEAM_ROWS - 1)
+    j = int(np.floor((np.arctan2(y, x) + np.pi) / (2.0 * np.pi) * BEAM_COLUMNS)) % BEAM_COLUMNS
+    return i, j, r, rho
+
+
+@nb.njit(cache=True)
+def _beam_features(pts, rows, out):  # pragma: no cover - numba
+    """Fill (R, 8) ``out`` for the points ``rows`` of (N, 3+) points; see :func:`beam_features`.
+    Each pixel holds its nearest return: its range and horizontal range (NaN where empty)."""
+    rng = np.full((BEAM_ROWS, BEAM_COLUMNS), np.nan)
+    rho_img = np.full((BEAM_ROWS, BEAM_COLUMNS), np.nan)
+    for k in range(len(pts)):
+        i, j, r, rho = _beam_pixel(float(pts[k, 0]), float(pts[k, 1]), float(pts[k, 2]))
+        if i >= 0 and not rng[i, j] <= r:  # NaN (empty) or farther: this return is nearer
+            rng[i, j] = r
+            rho_img[i, j] = rho
+    w = BEAM_WINDOW
+    diff = np.empty((2 * w + 1) ** 2)
+    for q in range(len(rows)):
+        k = rows[q]
+        i, j, r, rho = _beam_pixel(float(pts[k, 0]), float(pts[k, 1]), float(pts[k, 2]))
+        if i < 0:
+            out[q, 3:6] = 1.0
+            out[q, 6:8] = 5.0
+            continue
+        tol = 0.3 + 0.03 * r
+        scale = max(r, 1.0)
+        valid = behind = front = 0
+        for a in range(i - w, i + w + 1):
+            if a < 0 or a >= BEAM_ROWS:
+                continue
+            for b in range(j - w, j + w + 1):
+                s = rng[a, b % BEAM_COLUMNS]
+                if (a == i and b == j) or np.isnan(s):
+                    continue
+                diff[valid] = abs(s - r) / scale
+                valid += 1
+                behind += s > r + tol
+                front += s < r - tol
+        out[q, 0] = valid / ((2 * w + 1) ** 2 - 1)
+        if valid:
+            out[q, 1] = behind / valid
+            out[q, 2] = front / valid
+            out[q, 3] = np.median(diff[:valid])
+        else:
+            out[q, 3] = 1.0
+        for col, d in ((4, 1), (5, 3)):
+            s = rng[i, (j - d) % BEAM_COLUMNS] + rng[i, (j + d) % BEAM_COLUMNS] - 2.0 * r
+            out[q, col] = 1.0 if np.isnan(s) else min(abs(s) / scale, 1.0)
+        out[q, 6] = _rho_change(rho_img, i, j, -1, rho, 1.0)
+        out[q, 7] = _rho_change(rho_img, i, j, 1, rho, -1.0)
+    return out
+
+
+@nb.njit(cache=True)
+def _rho_change(rho_img, i, j, step, rho, sign):  # pragma: no cover - numba
+    """``sign`` x (horizontal range of the beam ``step`` rows away, or twice that where it is
+    empty, minus ``rho``), clipped to +-5 m; 5 where both are empty."""
+    for d in (step, 2 * step):
+        a = i + d
+        if 0 <= a < BEAM_ROWS and not np.isnan(rho_img[a, j]):
+            return min(max(sign * (rho_img[a, j] - rho), -5.0), 5.0)
+    return 5.0

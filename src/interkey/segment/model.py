@@ -38,7 +38,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import InputFileError
-from .features import FEATURE_NAMES, representative_features
+from .features import FEATURE_NAMES, context_ids, representative_features
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +50,16 @@ KINDS = ("mlp", "trees")
 
 MODEL_NAME = "segmenter"
 """Stem of the shipped model's files (``segmenter.npz``, ``segmenter.json``)."""
+
+CONTEXT_M = 1.5
+"""Edge of the context voxels, metres. A fine voxel's class probabilities are mixed with the
+point-weighted mean of those of every fine voxel in its context voxel before the best class is
+taken: a vote of the neighbourhood, as RangeNet++'s k-nearest-neighbour post-processing is one
+(leave-one-sequence-out, mean of road, sidewalk, building and vegetation IoU: 49.7 without,
+50.6 / 51.4 / 51.7 with 0.5 / 1 / 1.5 m; ``docs/studies/segmenter.md``)."""
+
+CONTEXT_MIX = 0.5
+"""Share of the context voxel's mean in the mixed probabilities (the rest is the voxel's own)."""
 
 _ARRAYS = ("feature", "threshold", "left", "right", "value", "missing_left", "tree_offset",
            "tree_class", "baseline")  # fmt: skip
@@ -93,9 +103,33 @@ class Segmenter:
 
     def scan_class_index(self, points: np.ndarray) -> np.ndarray:
         """(N,) int16 class index of each point of a scan: one prediction per 0.25 m voxel
-        (:func:`~interkey.segment.features.representative_features`), spread to its points."""
-        X, _, inverse = representative_features(points)
-        return self.predict_index(X)[inverse]
+        (:func:`~interkey.segment.features.representative_features`), voted with its context
+        voxel (:func:`context_index`), spread to its points."""
+        X, first, inverse = representative_features(points)
+        if len(X) == 0:
+            return np.zeros(0, dtype=np.int16)
+        weight = np.bincount(inverse, minlength=len(first))
+        return context_index(self.scores(X), np.asarray(points)[first, :3], weight)[inverse]
+
+
+def context_index(
+    scores: np.ndarray, xyz: np.ndarray, weight: np.ndarray, edge: float = CONTEXT_M,
+    mix: float = CONTEXT_MIX,
+) -> np.ndarray:  # fmt: skip
+    """(V,) int16 best class of V fine voxels after the vote of their context: (V, C) raw scores
+    to probabilities (softmax), each mixed (``mix``) with the ``weight``-weighted ((V,) points per
+    fine voxel) mean probability over the fine voxels whose representative point ((V, 3) metres,
+    frame L) lies in the same ``edge`` voxel."""
+    z = scores - scores.max(axis=1, keepdims=True)
+    prob = np.exp(z)
+    prob /= prob.sum(axis=1, keepdims=True)
+    ids, n = context_ids(xyz, edge)
+    w = weight.astype(np.float64)
+    mass = np.maximum(np.bincount(ids, weights=w, minlength=n), 1e-12)
+    mixed = (1.0 - mix) * prob
+    for c in range(prob.shape[1]):
+        mixed[:, c] += mix * (np.bincount(ids, weights=w * prob[:, c], minlength=n) / mass)[ids]
+    return np.argmax(mixed, axis=1).astype(np.int16)
 
 
 @dataclass(frozen=True)
