@@ -1,7 +1,8 @@
 """Speed of the segmenter on the real KITTI scans (~120 k points), one core: median CPU ms per scan
 (``time.process_time``: on a machine shared with other work, the time this process had a core; on
 an idle one, the wall time) and median wall ms of what ``--labels auto`` runs on a scan, and of
-its two stages: the features of one point per 0.25 m voxel, and the classifier on them.
+its two stages: the features of one point per 0.25 m voxel, and the classifier on them (with
+the vote of the 1.5 m context voxels).
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 nice -n 10 \\
         .venv/bin/python -m benchmarks.bench_segment [--model PATH]
@@ -20,7 +21,7 @@ import numpy as np
 
 from benchmarks.bench_sim import machine
 from interkey.segment.features import representative_features
-from interkey.segment.model import load_model, shipped_model_path
+from interkey.segment.model import context_index, load_model, shipped_model_path
 from interkey.segment.train import SEQUENCES, labelled_scans
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
@@ -47,9 +48,10 @@ def main() -> None:
         pts, _ = s.read()
         for _ in range(args.repeat):
             t = time.process_time()
-            X, _, inverse = representative_features(pts)
+            X, first, inverse = representative_features(pts)
             t1 = time.process_time()
-            model.predict_index(X)[inverse]
+            weight = np.bincount(inverse, minlength=len(first))
+            context_index(model.scores(X), pts[first, :3], weight)[inverse]
             t2 = time.process_time()
             w = time.perf_counter()
             model.label_scan(pts)  # what --labels auto runs
@@ -64,7 +66,7 @@ def main() -> None:
     n, v = np.median(n_points), np.median(n_voxels)
     print(f"{len(scans)} real scans, median {n:.0f} points, {v:.0f} classified")
     print(f"features (one point per 0.25 m voxel)  median CPU {np.median(rows['features']):7.1f} ms/scan")
-    print(f"classifier on them                     median CPU {np.median(rows['classifier']):7.1f} ms/scan")
+    print(f"classifier on them, context vote       median CPU {np.median(rows['classifier']):7.1f} ms/scan")
     print(
         f"label_scan (what --labels auto runs)   median CPU {np.median(rows['label_scan']):7.1f} ms/scan, "
         f"wall {np.median(rows['wall']):.1f} ms/scan (goal 30 ms)"
