@@ -11,8 +11,8 @@ version, kind, feature names, class ids, the file's SHA-256, provenance) and one
   not above the library's float64 threshold, so float32 features split exactly as they do there).
 * :class:`NetModel` (kind ``"mlp"``) -- a ReLU network over the features mapped to their
   quantiles (a table per feature), float32 matrix products in numpy, distilled from the trees
-  (:mod:`interkey.segment.train`): a scan in about 37 ms instead of about 390 ms, 2-3 points of
-  held-out IoU below the trees on road, sidewalk and vegetation (``docs/studies/segmenter.md``).
+  (:mod:`interkey.segment.train`): a scan in about 65 ms instead of about 425 ms, as accurate
+  held out on average but 1.2 points lower on vegetation (``docs/studies/segmenter.md``).
 
 The model shipped in the package (:func:`shipped_model`) lives in ``interkey/segment/data/``
 with its own licence notice: it is derived from KITTI scans and SemanticKITTI labels (CC BY-NC-SA
