@@ -21,7 +21,7 @@ import numpy as np
 
 from benchmarks.bench_sim import machine
 from interkey.segment.features import representative_features
-from interkey.segment.model import context_index, load_model, shipped_model_path
+from interkey.segment.model import load_model, shipped_model_path
 from interkey.segment.train import SEQUENCES, labelled_scans
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
@@ -50,8 +50,7 @@ def main() -> None:
             t = time.process_time()
             X, first, inverse = representative_features(pts)
             t1 = time.process_time()
-            weight = np.bincount(inverse, minlength=len(first))
-            context_index(model.scores(X), pts[first, :3], weight)[inverse]
+            model.voxel_class_index(pts, X, first, inverse)[inverse]
             t2 = time.process_time()
             w = time.perf_counter()
             model.label_scan(pts)  # what --labels auto runs

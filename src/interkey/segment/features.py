@@ -180,6 +180,14 @@ def context_ids(xyz: np.ndarray, edge: float) -> tuple[np.ndarray, int]:
 
 @nb.njit(cache=True)
 def _voxel_ids(pts, edge, extent):  # pragma: no cover - numba
+    keys, _ = _voxel_keys(pts, edge, extent)
+    return _dense_ids(keys)
+
+
+@nb.njit(cache=True)
+def _voxel_keys(pts, edge, extent):  # pragma: no cover - numba
+    """(N,) int64 key of the ``edge`` voxel of each of (N, 3+) points (grid from -``extent``,
+    points beyond in the border voxels) and the voxels per axis."""
     g = int(2 * extent / edge + 0.5) + 1
     keys = np.empty(len(pts), dtype=np.int64)
     for k in range(len(pts)):
@@ -187,7 +195,7 @@ def _voxel_ids(pts, edge, extent):  # pragma: no cover - numba
         j = _cell(pts[k, 1], edge, extent, g)
         m = _cell(pts[k, 2], edge, extent, g)
         keys[k] = (i * g + j) * g + m
-    return _dense_ids(keys)
+    return keys, g
 
 
 def _grid_args() -> tuple[float, int, float, np.ndarray, float]:
@@ -350,14 +358,7 @@ def _fine_voxels(pts, extent):  # pragma: no cover - numba
     (N,) voxel of each point, (V, 12) float64 moments (count; sums of x, y, z; of xx, xy, xz, yy,
     yz, zz; of remission and of its square), (V, 3) int64 cell of each, and the cells per axis."""
     n = len(pts)
-    size = REPRESENTATIVE_M
-    g = int(2 * extent / size + 0.5) + 1
-    keys = np.empty(n, dtype=np.int64)
-    for k in range(n):
-        i = _cell(pts[k, 0], size, extent, g)
-        j = _cell(pts[k, 1], size, extent, g)
-        m = _cell(pts[k, 2], size, extent, g)
-        keys[k] = (i * g + j) * g + m
+    keys, g = _voxel_keys(pts, REPRESENTATIVE_M, extent)
     inverse, v = _dense_ids(keys)
     first = np.full(v, -1, dtype=np.int64)
     mom = np.zeros((v, 12))

@@ -106,10 +106,18 @@ class Segmenter:
         (:func:`~interkey.segment.features.representative_features`), voted with its context
         voxel (:func:`context_index`), spread to its points."""
         X, first, inverse = representative_features(points)
+        return self.voxel_class_index(points, X, first, inverse)[inverse]
+
+    def voxel_class_index(
+        self, points: np.ndarray, X: np.ndarray, first: np.ndarray, inverse: np.ndarray
+    ) -> np.ndarray:
+        """(V,) int16 class of each fine voxel of a scan's (N, 3+) points, from the
+        ``(X, first, inverse)`` of :func:`~interkey.segment.features.representative_features`:
+        the model's scores voted with the context voxels (:func:`context_index`)."""
         if len(X) == 0:
             return np.zeros(0, dtype=np.int16)
         weight = np.bincount(inverse, minlength=len(first))
-        return context_index(self.scores(X), np.asarray(points)[first, :3], weight)[inverse]
+        return context_index(self.scores(X), np.asarray(points)[first, :3], weight)
 
 
 def context_index(
