@@ -99,6 +99,24 @@ def test_profile_agreement_known_answer():
     assert a["range_diff_median_m"] == pytest.approx(1.0)
 
 
+def test_transient_share_counts_sightings_of_one_sweep():
+    """Five sweeps: a wall seen in every one of bins 0-9, a label that flickers on in bin 100 in
+    sweep 2 only, and one that holds bin 200 for sweeps 1-2. Over sweeps 1-3 the wall gives 30
+    sightings, bin 200 two (neither alone: each has the other beside it in time), bin 100 one that
+    lasts one sweep."""
+    p = np.zeros((5, 360))
+    p[:, :10] = 8.0
+    p[2, 100] = 20.0
+    p[1:3, 200] = 15.0
+    assert realism.transient_share(p) == pytest.approx(1 / 33)
+    assert math.isnan(realism.transient_share(p[:2]))
+    assert math.isnan(realism.transient_share(np.zeros((4, 360))))
+    # Bins are not pooled: a sighting in the next bin one sweep earlier does not extend bin
+    # 100's, and lasts one sweep itself.
+    p[1, 101] = 20.0
+    assert realism.transient_share(p) == pytest.approx(2 / 34)
+
+
 def test_read_profiles_refuses_bad_files(tmp_path):
     good = tmp_path / "good.csv"
     good.write_text("\n".join(",".join(["0"] * 359 + ["12.5"]) for _ in range(3)) + "\n")
@@ -255,3 +273,26 @@ def test_command_profiles_and_classes(shared_data, tmp_path, capsys):
     classes = res["classes"]
     assert set(classes["true"]) == set(realism.SEMANTICKITTI_CLASSES)
     assert classes["semantickitti"]["road"] == pytest.approx(0.199, abs=0.001)
+
+
+def test_profile_table_names_the_step_and_shows_the_one_sweep_share_only_for_consecutive_frames():
+    p = {
+        "frames": 4,
+        "bins_with_building_real": 0.5,
+        "bins_with_building_sim": 0.25,
+        "bin_agreement": 0.75,
+        "range_diff_median_m": 1.0,
+        "step": 1,
+        "transient_real": 0.0073,
+        "transient_sim": float("nan"),
+    }
+    text = realism.table_profiles(p, fmt="markdown")
+    assert "every frame" in text
+    assert "| sightings lasting one sweep, real (%) | 0.73 |" in text
+    assert "| sightings lasting one sweep, simulated (%) | - |" in text
+    p.update(step=10, transient_real=None, transient_sim=None)
+    text = realism.table_profiles(p, fmt="markdown")
+    assert "every 10th frame" in text and "one sweep" not in text
+    assert "every 2nd frame" in realism.table_profiles({**p, "step": 2}, fmt="markdown")
+    assert "every 21st frame" in realism.table_profiles({**p, "step": 21}, fmt="markdown")
+    assert "every 12th frame" in realism.table_profiles({**p, "step": 12}, fmt="markdown")

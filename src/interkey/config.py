@@ -693,14 +693,14 @@ class SimConfig(_Section):
         max=5.0,
     )
     label_error_persistence: float = _f(
-        0.8,
+        1.0,
         "share of segmentation errors fixed in the world (same object, same wrong label from nearby "
         "viewpoints); the rest flickers from scan to scan",
         min=0.0,
         max=1.0,
     )
     label_error_blob_m: float = _f(
-        2.5, "size of the world regions a segmentation error covers, metres", min=0.1, max=100.0
+        10.0, "size of the world regions a segmentation error covers, metres", min=0.1, max=100.0
     )
     odometry_drift: float = _f(
         0.01, "odometry translation drift, fraction of distance travelled", min=0.0, max=1.0

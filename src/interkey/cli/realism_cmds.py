@@ -48,7 +48,13 @@ def realism_cmd(
         help="Building-range profiles in the layout of OSM Context's full LiDAR descriptors "
         "(row k = frame k, 360 values, metres): compared with simulated scans' profiles.",
     ),
-    step: int = typer.Option(10, "--step", min=1, help="--profiles: simulate every N-th frame."),
+    step: int = typer.Option(
+        10,
+        "--step",
+        min=1,
+        help="--profiles: simulate every N-th frame (1: also how often a building is seen in one "
+        "sweep only).",
+    ),
     classes: bool = typer.Option(
         False,
         "--classes",

@@ -411,6 +411,26 @@ def profile_agreement(real: np.ndarray, sim: np.ndarray) -> dict[str, Any]:
     }
 
 
+def transient_share(profiles: np.ndarray) -> float:
+    """The share of a building's sightings that last one sweep: over the (K, 360) profiles of K
+    consecutive frames (0 = no building), the bins that see a building in frame k while the same
+    bin sees none in frames k - 1 and k + 1, as a share of all bins that see one in frames 1 to
+    K - 2. NaN when K < 3 or nothing is seen.
+
+    At 10 Hz the car moves about a metre between sweeps, so a real wall stays in its bin; a
+    sighting that lasts one sweep is a label that flickers (or an occlusion edge, which both the
+    real scans and the simulator have)."""
+    lit = np.asarray(profiles) > 0
+    if lit.shape[0] < 3:
+        return math.nan
+    mid = lit[1:-1]
+    seen = int(mid.sum())
+    if seen == 0:
+        return math.nan
+    once = mid & ~lit[:-2] & ~lit[2:]
+    return float(once.sum()) / seen
+
+
 def compare_profiles(
     seq: SimulatedSequence,
     profiles: np.ndarray,
@@ -420,7 +440,8 @@ def compare_profiles(
 ) -> dict[str, Any]:
     """Simulate every ``step``-th frame of ``seq`` (predicted labels) and compare its building
     profile with row k of ``profiles`` (F, 360); see :func:`profile_agreement`. The dict also
-    holds ``step``."""
+    holds ``step`` and, with ``step`` 1 (consecutive sweeps), ``transient_real`` / ``_sim``
+    (:func:`transient_share`; ``None`` for larger steps)."""
     if step < 1:
         raise InterkeyError(f"--step must be at least 1, got {step}")
     frames = np.arange(0, len(seq), step)
@@ -432,6 +453,9 @@ def compare_profiles(
             progress(i + 1, len(frames))
     out = profile_agreement(profiles[frames], sim)
     out["step"] = int(step)
+    consecutive = step == 1
+    out["transient_real"] = transient_share(profiles[frames]) if consecutive else None
+    out["transient_sim"] = transient_share(sim) if consecutive else None
     return out
 
 
@@ -534,8 +558,16 @@ def table_scans(frames: Sequence[Mapping[str, Any]], *, fmt: Format = "text") ->
     return render_table(header, rows, fmt=fmt, align="ll" + "r" * (len(header) - 2), title=title)
 
 
-def _pct(v: Any) -> str:
-    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{100 * v:.1f}"
+def _pct(v: Any, digits: int = 1) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{100 * v:.{digits}f}"
+
+
+def _every(step: int) -> str:
+    """'every frame', 'every 2nd frame', 'every 10th frame', 'every 21st frame'."""
+    if step == 1:
+        return "every frame"
+    suffix = "th" if 10 <= step % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(step % 10, "th")
+    return f"every {step}{suffix} frame"
 
 
 def table_profiles(p: Mapping[str, Any], *, fmt: Format = "text") -> str:
@@ -547,7 +579,12 @@ def table_profiles(p: Mapping[str, Any], *, fmt: Format = "text") -> str:
         ["bins agreeing (%)", _pct(p["bin_agreement"])],
         ["median range difference where both see one (m)", _num(p["range_diff_median_m"], 2)],
     ]
-    title = f"Building-range profiles, every {p['step']}th frame (predicted labels)"
+    if p.get("transient_real") is not None:
+        rows += [
+            ["sightings lasting one sweep, real (%)", _pct(p["transient_real"], 2)],
+            ["sightings lasting one sweep, simulated (%)", _pct(p["transient_sim"], 2)],
+        ]
+    title = f"Building-range profiles, {_every(int(p['step']))} (predicted labels)"
     return render_table(["building profile", "value"], rows, fmt=fmt, title=title)
 
 
