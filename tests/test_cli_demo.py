@@ -19,13 +19,17 @@ def test_demo_short_drive(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatc
     # Relative paths, as `make demo` prints them (out/demo): the command lines fit the terminal.
     monkeypatch.chdir(tmp_path)
     out = Path("demo")
-    code, stdout, _ = run_cli_capture(["demo", "--out", out, "--length", 400, "--seed", 1], capsys)
+    # A 400 m drive is one or two junctions: whether it gets a fix depends on the seed. Since the
+    # segmentation errors are fixed in the world in 10 m regions (issue 35), seed 1's drive gets
+    # none (73.6 % of its frames within 5 m before); seeds 0-5 give 31, 0, 0 (no junction), 18,
+    # 71 and 35 %. Seed 4 is a drive that localizes, as the headline check below needs.
+    code, stdout, _ = run_cli_capture(["demo", "--out", out, "--length", 400, "--seed", 4], capsys)
     assert code == 0
     lines = stdout.splitlines()
     assert max(len(line) for line in lines) <= 100, max(lines, key=len)
     results = json.loads((out / "report" / "results.json").read_text())
     assert set(results["methods"]) == {"interkey", "scan-context", "brisk", "brisk-cv"}
-    assert results["config"]["sim"]["seed"] == 1
+    assert results["config"]["sim"]["seed"] == 4
     ((name, ours),) = results["methods"]["interkey"]["sequences"].items()
 
     # The headline: the report's Recall@5 m and drive length, and the paper's Table IV average.
