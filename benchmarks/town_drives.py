@@ -17,13 +17,11 @@ import argparse
 import json
 import statistics
 from pathlib import Path
-from tempfile import TemporaryDirectory
 
 from interkey.config import Config, paper_mode, with_overrides
-from interkey.datasets.sim import SimulatedSequence
 from interkey.evaluation import accuracy
-from interkey.osm.read import read_map
-from interkey.sim.town import write_town
+
+from .town_variants import town_drive
 
 VARIANTS = ("defaults", "paper", "paper + building persistence")
 
@@ -40,10 +38,7 @@ def variant_config(name: str, base: Config) -> Config:
 
 def run_seed(seed: int, length_m: float) -> dict[str, dict[str, float]]:
     """variant -> figures (fractions; counts as such) of one town drive."""
-    base = accuracy.with_seed(Config(), seed)
-    with TemporaryDirectory() as tmp:
-        data = read_map(write_town(Path(tmp) / "town.osm", seed=seed))
-    seq = SimulatedSequence.random(data, length_m, base.sim)
+    base, data, seq = town_drive(seed, length_m)
     out = {}
     for name in VARIANTS:
         cfg = variant_config(name, base)

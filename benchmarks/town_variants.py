@@ -41,6 +41,7 @@ from interkey.methods import METHODS
 from interkey.osm.read import read_map
 from interkey.query import detect_queries
 from interkey.sim.town import write_town
+from interkey.types import MapData
 
 from . import sensitivity
 
@@ -103,12 +104,18 @@ def with_variant(cfg: Config, variant: Variant) -> Config:
     return with_overrides(cfg, variant)
 
 
-def run_seed(seed: int, length_m: float, variants: dict[str, Variant]) -> dict[str, dict[str, dict]]:
-    """variant -> method -> figures (fractions; counts as such) of one town drive."""
+def town_drive(seed: int, length_m: float) -> tuple[Config, MapData, SimulatedSequence]:
+    """The defaults seeded by ``seed``, the procedural town of ``seed`` and a random drive of
+    ``length_m`` metres through it (simulated with those defaults)."""
     cfg = accuracy.with_seed(Config(), seed)
     with TemporaryDirectory() as tmp:
         data = read_map(write_town(Path(tmp) / "town.osm", seed=seed))
-    seq = SimulatedSequence.random(data, length_m, cfg.sim)
+    return cfg, data, SimulatedSequence.random(data, length_m, cfg.sim)
+
+
+def run_seed(seed: int, length_m: float, variants: dict[str, Variant]) -> dict[str, dict[str, dict]]:
+    """variant -> method -> figures (fractions; counts as such) of one town drive."""
+    cfg, data, seq = town_drive(seed, length_m)
     sites = detect_queries(seq, cfg)
     floor = accuracy.map_floor(seq, data.projection, cfg.evaluation.recall_radii_m)
     bundles: dict[str, accuracy.MapBundle] = {}  # one per distinct map-side configuration

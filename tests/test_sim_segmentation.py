@@ -122,9 +122,8 @@ def test_errors_grow_with_range():
 def test_simulated_iou_is_rangenets(shared_data):
     """Along the KITTI 07 drive (the calibration used random drives elsewhere, never a benchmark
     trajectory), the per-class IoU of the predictions is RangeNet++'s within 4 points, parking
-    within 6. (IoU
-    depends on the class mix: on a drive with a third of vegetation and 6 % buildings, building
-    IoU is ~78; docs/simulator.md)."""
+    within 6. (IoU depends on the class mix: on a drive with a third of vegetation and 6 %
+    buildings, building IoU is ~78; docs/simulator.md)."""
     from interkey.config import Config
     from interkey.lidar.keyframes import select_keyframes
 
